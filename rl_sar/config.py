@@ -1,0 +1,256 @@
+"""Frozen configuration dataclasses, one per component.
+
+Each field has a one-line docstring with its unit; ``rl_sar.cli_args`` turns
+them into command-line options, so ``python train.py --help`` lists them all.
+The planner and LLM configs live beside their code in ``rl_sar/llm/config.py``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Literal, Optional
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The simulated arena, the drone, its sensors and the reward (paper sections 2 and 6.1-6.2)."""
+
+    arena_size_m: float = 100.0
+    """Side of the square arena, m; boundary walls stand at +-arena_size_m/2."""
+    obstacle_density: float = 1.0
+    """Multiplier on every obstacle count below (0 gives an empty arena), 1."""
+    n_trees: int = 300
+    """Trees (trunk + canopy) at density 1, count."""
+    n_buildings: int = 24
+    """Buildings at density 1, count."""
+    n_rocks: int = 100
+    """Rocks at density 1, count."""
+    n_logs: int = 40
+    """Fallen logs at density 1, count."""
+    n_artificial: int = 60
+    """Small artificial obstacles (crates, posts, barriers, barrels) at density 1, count."""
+    clear_centre_radius_m: float = 0.0
+    """Radius of an obstacle-free disk around the arena's centre, m (0: none)."""
+    arena_every: int = 25
+    """A new arena is built every this many episodes (and on every reset with a seed), episodes."""
+    drone_radius_m: float = 0.3
+    """Radius of the kinematic sphere, m."""
+    drone_mass_kg: float = 1.0
+    """Mass of the sphere, kg (kinematic: it sets nothing but the body's mass)."""
+    altitude_m: float = 1.5
+    """Flight altitude at a start, m."""
+    altitude_band_m: tuple[float, float] = (1.0, 2.0)
+    """Lowest and highest altitude the +-Z actions can reach, m."""
+    speed_mps: float = 3.0
+    """Speed of every velocity command, m/s."""
+    physics_hz: float = 240.0
+    """Physics rate, Hz."""
+    action_repeat: int = 24
+    """Physics steps one action is held for (the paper's action repeat), steps."""
+    action_set: Literal["xyz7", "body9"] = "xyz7"
+    """xyz7: hover, +-X, +-Y, +-Z in the world frame (paper 6.2); body9: body-frame fwd/back/left/right/up/down, yaw+-, hover (paper 2.3)."""
+    yaw_rate_dps: float = 90.0
+    """Yaw rate of the body9 yaw actions, degrees/s."""
+    n_rays: int = 36
+    """LiDAR rays, evenly spread in yaw, count."""
+    lidar_range_m: float = 2.0
+    """LiDAR range measured from the drone's centre, m."""
+    goal_radius_m: float = 0.5
+    """The goal counts as reached within this distance, m."""
+    goal_distance_m: tuple[float, float] = (3.0, 10.0)
+    """Range of start-to-goal distances drawn by a reset without options, m."""
+    spawn_clearance_m: float = 0.5
+    """Free space required around the drone's surface at a drawn start or goal, m."""
+    distance_scale_m: float = 10.0
+    """Goal distance that the observation maps to 1.0 (larger distances read 1.0), m."""
+    progress_weight: float = 1.0
+    """Weight of the progress term d_{t-1} - d_t, 1/m."""
+    proximity_threshold_m: float = 1.0
+    """LiDAR distance from the drone's centre below which the proximity penalty starts, m."""
+    proximity_penalty: float = 0.2
+    """Proximity penalty per step when the nearest LiDAR return touches the drone's surface, reward."""
+    collision_penalty: float = -10.0
+    """C < 0: reward on the step that touches an obstacle, reward."""
+    success_reward: float = 10.0
+    """R_success > 0: reward on the step that reaches the goal, reward."""
+    max_episode_steps: Optional[int] = None
+    """Step limit, steps; None takes the registration's max_episode_steps."""
+    camera_width: int = 320
+    """Camera image width, px."""
+    camera_height: int = 240
+    """Camera image height, px."""
+    camera_fov_deg: float = 60.0
+    """Camera vertical field of view, degrees."""
+    camera_far_m: float = 40.0
+    """Camera far plane, m."""
+
+    def __post_init__(self) -> None:
+        _positive(self, "arena_size_m", "drone_radius_m", "speed_mps", "physics_hz",
+                  "lidar_range_m", "goal_radius_m", "distance_scale_m", "camera_fov_deg", "camera_far_m")
+        _positive_int(self, "action_repeat", "n_rays", "arena_every", "camera_width", "camera_height")
+        for name in ("n_trees", "n_buildings", "n_rocks", "n_logs", "n_artificial"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not self.obstacle_density >= 0:
+            raise ValueError(f"obstacle_density must be >= 0, got {self.obstacle_density}")
+        lo, hi = self.altitude_band_m
+        if not (self.drone_radius_m < lo <= self.altitude_m <= hi):
+            raise ValueError(
+                f"altitude_band_m {self.altitude_band_m} must contain altitude_m {self.altitude_m} "
+                f"and keep the drone (radius {self.drone_radius_m}) off the ground")
+        g_lo, g_hi = self.goal_distance_m
+        if not (0 < g_lo <= g_hi):
+            raise ValueError(f"goal_distance_m must satisfy 0 < low <= high, got {self.goal_distance_m}")
+        if self.lidar_range_m <= self.drone_radius_m:
+            raise ValueError(f"lidar_range_m {self.lidar_range_m} must exceed drone_radius_m {self.drone_radius_m}")
+        if self.proximity_threshold_m <= self.drone_radius_m:
+            # The public code's threshold sat below the drone's half-width and never fired.
+            raise ValueError(f"proximity_threshold_m {self.proximity_threshold_m} must exceed drone_radius_m "
+                             f"{self.drone_radius_m}, or the penalty can never fire")
+        if self.collision_penalty >= 0:
+            raise ValueError(f"collision_penalty must be < 0, got {self.collision_penalty}")
+        if self.success_reward <= 0:
+            raise ValueError(f"success_reward must be > 0, got {self.success_reward}")
+        if self.step_length_m > 2 * self.goal_radius_m:
+            raise ValueError(f"one step flies {self.step_length_m:.3f} m, more than the goal's diameter "
+                             f"{2 * self.goal_radius_m} m: the goal could be jumped over")
+        if self.max_episode_steps is not None and self.max_episode_steps <= 0:
+            raise ValueError(f"max_episode_steps must be > 0, got {self.max_episode_steps}")
+
+    @property
+    def dt(self) -> float:
+        """Simulated seconds per env step."""
+        return self.action_repeat / self.physics_hz
+
+    @property
+    def step_length_m(self) -> float:
+        """Distance one non-hover action flies."""
+        return self.speed_mps * self.dt
+
+    @property
+    def half_size_m(self) -> float:
+        return self.arena_size_m / 2.0
+
+
+@dataclass(frozen=True)
+class DQNConfig:
+    """The Q-network, the TD update and exploration (paper sections 4.1-4.5)."""
+
+    hidden_sizes: tuple[int, ...] = (64, 64)
+    """Hidden layer widths of the MLP Q-network (paper: 2x64), units."""
+    learning_rate: float = 2e-4
+    """Adam step size alpha (paper 6.2), 1."""
+    gamma: float = 0.99
+    """Discount factor (paper 6.2), 1."""
+    buffer_size: int = 200_000
+    """Replay buffer capacity (paper 6.2), transitions."""
+    batch_size: int = 128
+    """Transitions per gradient step, transitions."""
+    train_freq: int = 4
+    """One round of gradient steps every this many transitions, transitions."""
+    gradient_steps: int = 1
+    """Gradient steps per round, steps."""
+    learning_starts: int = 5_000
+    """Transitions collected before the first gradient step, transitions."""
+    target_update_interval: int = 500
+    """theta^- <- theta every this many transitions (paper 4.3: N = 500), transitions."""
+    eps_start: float = 1.0
+    """epsilon_0 of the exponential decay (paper 4.4), 1."""
+    eps_min: float = 0.05
+    """epsilon_min, the floor of the decay, 1."""
+    eps_decay: float = 3.0e-5
+    """lambda of epsilon_t = max(eps_min, eps_0 exp(-lambda t)), 1/transition."""
+    loss: Literal["mse", "huber"] = "mse"
+    """TD loss: mse is the paper's squared TD error (4.2); huber is SB3's."""
+    double_dqn: bool = False
+    """Pick a' with the online network and score it with the target network (van Hasselt 2016)."""
+    max_grad_norm: float = 0.0
+    """Clip the gradient norm to this value (0: no clipping, as the paper), 1."""
+
+    def __post_init__(self) -> None:
+        if not self.hidden_sizes or any(h <= 0 for h in self.hidden_sizes):
+            raise ValueError(f"hidden_sizes must be positive widths, got {self.hidden_sizes}")
+        _positive(self, "learning_rate", "eps_start")
+        _positive_int(self, "buffer_size", "batch_size", "train_freq", "gradient_steps",
+                      "target_update_interval")
+        if not 0.0 <= self.gamma <= 1.0:
+            raise ValueError(f"gamma must lie in [0, 1], got {self.gamma}")
+        if self.learning_starts < 0:
+            raise ValueError(f"learning_starts must be >= 0, got {self.learning_starts}")
+        if not 0.0 <= self.eps_min <= self.eps_start <= 1.0:
+            raise ValueError(f"need 0 <= eps_min <= eps_start <= 1, got eps_min={self.eps_min}, "
+                             f"eps_start={self.eps_start}")
+        if self.eps_decay < 0:
+            raise ValueError(f"eps_decay must be >= 0, got {self.eps_decay}")
+        if self.max_grad_norm < 0:
+            raise ValueError(f"max_grad_norm must be >= 0, got {self.max_grad_norm}")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """The training run: steps, vector env, evaluation, checkpoints."""
+
+    total_steps: int = 1_000_000
+    """Transitions to collect over all envs (as SB3's total_timesteps), transitions."""
+    n_envs: int = 4
+    """Parallel envs in the vector env (paper: 4), envs."""
+    seed: int = 0
+    """Seed of everything: arenas, starts, goals, exploration, network init, replay sampling."""
+    run_dir: str = ""
+    """Run directory; empty: runs/<date>_seed<seed>."""
+    eval_freq: int = 50_000
+    """Evaluate the greedy policy every this many transitions, transitions."""
+    eval_episodes: int = 100
+    """Validation episodes per evaluation (fixed seeds, arenas training never builds), episodes."""
+    eval_arenas: int = 10
+    """Distinct validation arenas the validation episodes are spread over, arenas."""
+    checkpoint_freq: int = 50_000
+    """Write the resume checkpoint (with the replay buffer) every this many transitions, transitions."""
+    vector_mode: Literal["sync", "async"] = "sync"
+    """gymnasium.vector implementation: sync (one process, measured faster here) or async."""
+    device: str = "cpu"
+    """torch device of the networks."""
+    torch_threads: int = 1
+    """torch intra-op threads (1 is fastest for a 2x64 MLP on a CPU), threads."""
+    log_freq: int = 1_000
+    """Write train/ and rollout/ scalars every this many transitions, transitions."""
+    progress_bar: bool = True
+    """Show a tqdm progress bar."""
+
+    def __post_init__(self) -> None:
+        _positive_int(self, "total_steps", "n_envs", "eval_freq", "eval_episodes", "eval_arenas",
+                      "checkpoint_freq", "torch_threads", "log_freq")
+        if self.eval_arenas > self.eval_episodes:
+            raise ValueError(f"eval_arenas ({self.eval_arenas}) must not exceed eval_episodes "
+                             f"({self.eval_episodes})")
+
+
+def _positive(cfg, *names: str) -> None:
+    for name in names:
+        value = getattr(cfg, name)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+
+
+def _positive_int(cfg, *names: str) -> None:
+    for name in names:
+        value = getattr(cfg, name)
+        if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
+            raise ValueError(f"{name} must be an integer > 0, got {value!r}")
+
+
+def to_dict(cfg) -> dict:
+    """A JSON-ready dict of a config dataclass (tuples become lists)."""
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(cls, data: dict):
+    """Rebuild ``cls`` from :func:`to_dict` output; unknown keys raise, lists become tuples."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    unknown = set(data) - names
+    if unknown:
+        raise ValueError(f"unknown {cls.__name__} fields: {sorted(unknown)}")
+    fixed = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+    return cls(**fixed)

@@ -1,0 +1,388 @@
+"""``SAREnv``: the search-and-rescue arena as a Gymnasium environment (paper sections 2 and 6.1-6.2)."""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Any, Optional
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from rl_sar.config import EnvConfig
+from rl_sar.env.sensors import Camera, CameraFrame, Lidar
+from rl_sar.env.sim import Simulator
+from rl_sar.env.world import VICTIM_RADIUS_M, World, generate_world
+
+logger = logging.getLogger(__name__)
+
+# Unit velocity of each action. xyz7 is the paper's section 6.2 set, in the world frame.
+XYZ7_ACTIONS = ("hover", "+x", "-x", "+y", "-y", "+z", "-z")
+_XYZ7_VEL = np.array([[0, 0, 0], [1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+# body9 is section 2.3's set: body-frame translations, two yaw rates and hover.
+BODY9_ACTIONS = ("forward", "back", "right", "left", "up", "down", "yaw+", "yaw-", "hover")
+_BODY9_VEL = np.array([[1, 0, 0], [-1, 0, 0], [0, -1, 0], [0, 1, 0], [0, 0, 1], [0, 0, -1],
+                       [0, 0, 0], [0, 0, 0], [0, 0, 0]], float)
+_BODY9_YAW = np.array([0, 0, 0, 0, 0, 0, 1, -1, 0], float)
+
+TERMINATION_REASONS = ("success", "collision", "out_of_bounds", "timeout")
+
+
+class SAREnv(gym.Env):
+    """A kinematic sphere drone flying to goals through a procedural forest-and-village arena.
+
+    ## Description
+    The arena (paper 6.1) is 100 m x 100 m with trees (trunk and canopy), rocks,
+    fallen logs, buildings and small artificial obstacles (crates, posts,
+    barriers, barrels), drawn from a seed; boundary walls at +-50 m are coloured
+    per side (N red, E green, S blue, W yellow; text labels in the GUI); the
+    ground is a collision-enabled box. The drone is a kinematic sphere (radius
+    0.3 m, mass 1 kg) starting at 1.5 m. Victims (magenta cylinders of human
+    size) stand where ``reset(options={"victims": ...})`` puts them.
+
+    Building an arena takes about 0.1 s, so a reset draws a new start and goal
+    in the current arena, and a new arena is built when ``reset`` gets a seed
+    (or ``options["arena_seed"]``) and otherwise every ``arena_every``
+    episodes. The default of 25 was measured: rebuilding every episode costs
+    about a third of training throughput for no gain on unseen validation
+    arenas, while over a 1M-step run 25 still shows the agent several
+    thousand different arenas (see the README's "Choices" section).
+
+    ## Action Space
+    ``Discrete(7)`` (``action_set="xyz7"``, the paper's 6.2): 0 hover, 1 +X
+    (east), 2 -X, 3 +Y (north), 4 -Y, 5 +Z, 6 -Z, as world-frame velocity
+    commands of ``speed_mps`` held for ``action_repeat`` physics steps at
+    ``physics_hz`` (defaults: 3 m/s for 24 steps at 240 Hz, i.e. 0.1 s and
+    0.3 m a step, less than the goal's 1 m diameter, so the goal cannot be
+    jumped over; success is also tested on the whole flown segment). Z moves
+    stay inside ``altitude_band_m`` (default 1.0-2.0 m): a Z action at the
+    band's edge leaves the altitude unchanged. ``action_set="body9"`` gives
+    ``Discrete(9)`` (section 2.3): forward, back, right, left, up, down in the
+    body frame, yaw+, yaw- at ``yaw_rate_dps``, hover.
+
+    ## Observation Space
+    ``Box(38,)`` float32: 36 LiDAR ranges / 2 m in [0, 1] (1.0: nothing in
+    range; planar rays at the drone's height, one ``rayTestBatch``), the goal
+    distance / ``distance_scale_m`` clipped to [0, 1], and the relative bearing
+    to the goal / pi in [-1, 1] (relative to the body's heading; with xyz7 the
+    body never turns, so it is the world-frame bearing, 0 = east). The rest of
+    the paper's state s_t (2.2) is in ``info``: ``position`` p_t,
+    ``orientation`` o_t (quaternion), ``direction_vector`` D_t (unit vector to
+    the goal), ``lidar`` (raw ranges, m), ``goal`` w_t and ``distance`` d_t.
+
+    ## Rewards
+    Paper 2.4: r_t = (d_{t-1} - d_t) + P(l_t) + C c_t + R_success s_t, with
+    P(l_t) = -proximity_penalty * clip((threshold - min l_t) / (threshold -
+    radius), 0, 1) (0 beyond ``proximity_threshold_m``, the full penalty when
+    an obstacle touches the drone), C = ``collision_penalty`` and R_success =
+    ``success_reward``. Each term is in ``info["reward_terms"]``.
+
+    ## Starting State
+    ``reset()`` without options: a random start at ``altitude_m`` with
+    ``spawn_clearance_m`` of free space around the drone, and a goal at a
+    distance drawn from ``goal_distance_m`` (3-10 m) with the same clearance,
+    both from ``self.np_random``. ``options`` may give ``start`` and ``goal``
+    ((x, y) or (x, y, z)), ``victims`` (list of (x, y)), ``arena_seed``. The
+    goal can also change during an episode with :meth:`set_goal` (the mission
+    controller does this).
+
+    ## Episode End
+    Terminated on success (within ``goal_radius_m`` of the goal), collision
+    (any contact), or out of bounds (the drone's sphere reaching the
+    boundary's plane at +-50 m). Truncated at the step limit
+    (``max_episode_steps``, 200 by registration). ``info["termination_reason"]``
+    is ``success``, ``collision``, ``out_of_bounds`` or ``timeout`` on the last
+    step of an episode, and absent before.
+
+    ## Arguments
+    ``gymnasium.make("rl_sar/SAR-v0", config=EnvConfig(...), render_mode=None|"rgb_array"|"human")``;
+    ``render_mode="human"`` opens the PyBullet GUI (never opened otherwise).
+    """
+
+    metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 10}
+
+    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None) -> None:
+        self.config = cfg = config if config is not None else EnvConfig()
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
+        self.render_mode = render_mode
+        n_actions = 7 if cfg.action_set == "xyz7" else 9
+        self.action_space = spaces.Discrete(n_actions)
+        low = np.concatenate([np.zeros(cfg.n_rays + 1), [-1.0]]).astype(np.float32)
+        high = np.ones(cfg.n_rays + 2, dtype=np.float32)
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self.sim = Simulator(cfg.drone_radius_m, cfg.drone_mass_kg, gui=(render_mode == "human"))
+        self.lidar = Lidar(self.sim.client, cfg.n_rays, cfg.lidar_range_m, cfg.drone_radius_m + 0.01)
+        self.camera = Camera(self.sim.client, cfg.camera_width, cfg.camera_height, cfg.camera_fov_deg,
+                             cfg.camera_far_m, cfg.drone_radius_m + 0.05)
+        self.world: World | None = None
+        self.arena_seed: int | None = None
+        self.episodes_in_arena = 0
+        self.victims: list[tuple[float, float]] = []
+        self._pos = np.zeros(3)
+        self._yaw = 0.0
+        self._heading_vec = np.array([1.0, 0.0])
+        self._goal = np.zeros(3)
+        self._prev_dist = 0.0
+        self._lidar = np.full(cfg.n_rays, cfg.lidar_range_m)
+        self._steps = 0
+        self._done = True
+        self._vel = _XYZ7_VEL * cfg.speed_mps if cfg.action_set == "xyz7" else _BODY9_VEL * cfg.speed_mps
+        self._limit_r = cfg.half_size_m - cfg.drone_radius_m
+
+    # --- arena -----------------------------------------------------------------------------------
+
+    def _build_arena(self, arena_seed: int) -> None:
+        if self.world is not None and self.arena_seed == arena_seed:
+            self.sim.set_victims([])
+        else:
+            # Spawned from the seed so the arena's draws never mirror np_random's (seeded alike).
+            rng = np.random.default_rng(np.random.SeedSequence(entropy=arena_seed, spawn_key=(7,)))
+            self.world = generate_world(self.config, rng, seed=arena_seed)
+            self.sim.build(self.world)
+        self.arena_seed = arena_seed
+        self.episodes_in_arena = 0
+        self.victims = []
+
+    # --- Gymnasium API ---------------------------------------------------------------------------
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - {"start", "goal", "victims", "arena_seed", "start_yaw"}
+        if unknown:
+            raise ValueError(f"unknown reset options {sorted(unknown)}; known: start, goal, victims, "
+                             f"arena_seed, start_yaw")
+        cfg = self.config
+        if "arena_seed" in options:
+            self._build_arena(int(options["arena_seed"]))
+        elif seed is not None:
+            self._build_arena(int(seed))
+        elif self.world is None or self.episodes_in_arena >= cfg.arena_every:
+            self._build_arena(int(self.np_random.integers(2**31 - 1)))
+        self.episodes_in_arena += 1
+
+        if "victims" in options:
+            victims = [self._check_xy(v, "victim") for v in options["victims"]]
+            for v in victims:
+                if self.world.clearance(np.asarray(v))[()] <= VICTIM_RADIUS_M:
+                    raise ValueError(f"victim position {tuple(v)} is inside or touching an obstacle")
+            self.victims = [tuple(map(float, v)) for v in victims]
+            self.sim.set_victims(self.victims)
+        elif self.victims:
+            self.victims = []
+            self.sim.set_victims([])
+
+        margin = cfg.drone_radius_m + cfg.spawn_clearance_m
+        if "start" in options:
+            start = self._check_point(options["start"], "start")
+            if self.world.clearance(start[:2])[()] <= cfg.drone_radius_m:
+                raise ValueError(f"start {tuple(start)} is inside or touching an obstacle")
+        else:
+            start = None
+        if "goal" in options:
+            goal = self._check_point(options["goal"], "goal")
+        else:
+            goal = None
+        if start is None or goal is None:
+            start, goal = self._draw_start_goal(start, goal, margin)
+
+        self._pos = start.copy()
+        self._yaw = float(options.get("start_yaw", 0.0))
+        self._heading_vec = np.array([math.cos(self._yaw), math.sin(self._yaw)])
+        self._goal = goal.copy()
+        self._prev_dist = float(np.linalg.norm(goal - start))
+        self._steps = 0
+        self._done = False
+        self._limit = cfg.max_episode_steps or (self.spec.max_episode_steps if self.spec else None)
+        self.sim.move_drone(self._pos, self._yaw)
+        self._lidar = self.lidar.scan(self._pos, self._yaw)
+        return self._observation(), self._info()
+
+    def step(self, action):
+        if self._done:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        if not self.action_space.contains(action):
+            raise ValueError(f"action must be an integer in [0, {self.action_space.n}), got {action!r}")
+        cfg = self.config
+        a = int(action)
+        dt = cfg.dt
+        if cfg.action_set == "xyz7":
+            vel = self._vel[a]
+        else:
+            c, s = math.cos(self._yaw), math.sin(self._yaw)
+            bx, by, bz = self._vel[a]
+            vel = np.array([c * bx - s * by, s * bx + c * by, bz])
+            self._yaw = _wrap(self._yaw + _BODY9_YAW[a] * math.radians(cfg.yaw_rate_dps) * dt)
+        old = self._pos
+        new = old + vel * dt  # constant velocity held for action_repeat physics steps
+        new[2] = min(max(new[2], cfg.altitude_band_m[0]), cfg.altitude_band_m[1])
+        self._pos = new
+        if vel[0] or vel[1]:
+            # The camera looks where the drone has been going (a moving average of its heading).
+            self._heading_vec = 0.6 * self._heading_vec + 0.4 * vel[:2] / cfg.speed_mps
+        self.sim.move_drone(new, self._yaw)
+        self._steps += 1
+
+        out_of_bounds = max(abs(new[0]), abs(new[1])) >= self._limit_r
+        collision = (not out_of_bounds) and bool(self.sim.drone_contacts())
+        self._lidar = self.lidar.scan(new, self._yaw)
+        dist = float(np.linalg.norm(self._goal - new))
+        success = (not collision and not out_of_bounds
+                   and _segment_distance(old, new, self._goal) < cfg.goal_radius_m)
+
+        nearest = float(self._lidar.min())
+        closeness = (cfg.proximity_threshold_m - nearest) / (cfg.proximity_threshold_m - cfg.drone_radius_m)
+        terms = {
+            "progress": cfg.progress_weight * (self._prev_dist - dist),
+            "proximity": -cfg.proximity_penalty * min(max(closeness, 0.0), 1.0),
+            "collision": cfg.collision_penalty if (collision or out_of_bounds) else 0.0,
+            "success": cfg.success_reward if success else 0.0,
+        }
+        reward = terms["progress"] + terms["proximity"] + terms["collision"] + terms["success"]
+        self._prev_dist = dist
+
+        terminated = success or collision or out_of_bounds
+        truncated = (not terminated) and self._limit is not None and self._steps >= self._limit
+        info = self._info()
+        info["reward_terms"] = terms
+        if terminated or truncated:
+            self._done = True
+            info["termination_reason"] = ("success" if success else "collision" if collision
+                                          else "out_of_bounds" if out_of_bounds else "timeout")
+        if self.render_mode == "human":
+            self._follow_camera()
+        return self._observation(), float(reward), terminated, truncated, info
+
+    def render(self):
+        if self.render_mode == "rgb_array":
+            return self.camera_frame().rgb
+        if self.render_mode == "human":
+            self._follow_camera()
+        return None
+
+    def close(self) -> None:
+        self.sim.close()
+
+    # --- for the mission controller --------------------------------------------------------------
+
+    def set_goal(self, goal) -> np.ndarray:
+        """Change the goal mid-episode (a new waypoint); returns the new observation.
+
+        The progress term restarts from the distance to the new goal, so a goal
+        change is not rewarded or punished as if the drone had moved.
+        """
+        self._goal = self._check_point(goal, "goal")
+        self._prev_dist = float(np.linalg.norm(self._goal - self._pos))
+        return self._observation()
+
+    def camera_frame(self) -> CameraFrame:
+        """Render the forward camera at the drone's pose (costly: only on request)."""
+        return self.camera.render(self._pos, self.camera_yaw)
+
+    @property
+    def camera_yaw(self) -> float:
+        """Where the camera looks, rad: the body's yaw (body9) or the recent direction of travel (xyz7)."""
+        if self.config.action_set == "body9":
+            return self._yaw
+        return math.atan2(self._heading_vec[1], self._heading_vec[0])
+
+    @property
+    def position(self) -> np.ndarray:
+        return self._pos.copy()
+
+    @property
+    def goal(self) -> np.ndarray:
+        return self._goal.copy()
+
+    @property
+    def lidar_ranges(self) -> np.ndarray:
+        """The last LiDAR scan, m."""
+        return self._lidar.copy()
+
+    @property
+    def lidar_angles(self) -> np.ndarray:
+        """World-frame bearing of each LiDAR ray, rad."""
+        return self.lidar.angles + self._yaw
+
+    # --- helpers ---------------------------------------------------------------------------------
+
+    def _observation(self) -> np.ndarray:
+        cfg = self.config
+        delta = self._goal - self._pos
+        dist = math.sqrt(float(delta @ delta))
+        bearing = _wrap(math.atan2(delta[1], delta[0]) - self._yaw)
+        obs = np.empty(cfg.n_rays + 2, dtype=np.float32)
+        obs[:cfg.n_rays] = self._lidar / cfg.lidar_range_m
+        obs[cfg.n_rays] = min(dist / cfg.distance_scale_m, 1.0)
+        obs[cfg.n_rays + 1] = bearing / math.pi
+        return obs
+
+    def _info(self) -> dict[str, Any]:
+        delta = self._goal - self._pos
+        dist = float(np.linalg.norm(delta))
+        return {
+            "position": self._pos.copy(),
+            "orientation": np.array([0.0, 0.0, math.sin(self._yaw / 2), math.cos(self._yaw / 2)]),
+            "direction_vector": delta / dist if dist > 0 else np.zeros(3),
+            "lidar": self._lidar.copy(),
+            "goal": self._goal.copy(),
+            "distance": dist,
+        }
+
+    def _check_xy(self, value, name: str) -> np.ndarray:
+        arr = np.asarray(value, dtype=np.float64).reshape(-1)
+        if arr.shape[0] not in (2, 3) or not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} must be finite (x, y) or (x, y, z), got {value!r}")
+        if max(abs(arr[0]), abs(arr[1])) >= self._limit_r:
+            raise ValueError(f"{name} {tuple(arr)} is outside the arena: |x| and |y| must be "
+                             f"< {self._limit_r:g} m")
+        return arr[:2]
+
+    def _check_point(self, value, name: str) -> np.ndarray:
+        arr = np.asarray(value, dtype=np.float64).reshape(-1)
+        xy = self._check_xy(arr, name)
+        lo, hi = self.config.altitude_band_m
+        z = float(arr[2]) if arr.shape[0] == 3 else self.config.altitude_m
+        if not lo <= z <= hi:
+            raise ValueError(f"{name} altitude {z} is outside the altitude band {self.config.altitude_band_m}")
+        return np.array([xy[0], xy[1], z])
+
+    def _draw_start_goal(self, start, goal, margin):
+        cfg = self.config
+        rng = self.np_random
+        lo, hi = cfg.goal_distance_m
+        for _ in range(200):
+            s = start if start is not None else np.append(self.world.sample_free(rng, margin)[0], cfg.altitude_m)
+            if goal is not None:
+                return s, goal
+            d = rng.uniform(lo, hi, size=16)
+            th = rng.uniform(-math.pi, math.pi, size=16)
+            cand = s[:2] + np.stack([d * np.cos(th), d * np.sin(th)], axis=1)
+            inside = np.abs(cand).max(axis=1) < self._limit_r - margin
+            ok = inside & self.world.is_free(cand, margin)
+            if ok.any():
+                g = cand[np.argmax(ok)]
+                return s, np.array([g[0], g[1], cfg.altitude_m])
+        raise RuntimeError(f"could not draw a free goal {lo}-{hi} m from start {tuple(s)} "
+                           f"in arena {self.arena_seed}")
+
+    def _follow_camera(self) -> None:
+        import pybullet as p
+        p.resetDebugVisualizerCamera(6.0, math.degrees(self.camera_yaw) - 90, -35, self._pos.tolist(),
+                                     physicsClientId=self.sim.client)
+
+
+def _wrap(angle: float) -> float:
+    """Angle wrapped to [-pi, pi)."""
+    return (angle + math.pi) % (2 * math.pi) - math.pi
+
+
+def _segment_distance(a: np.ndarray, b: np.ndarray, point: np.ndarray) -> float:
+    """Distance from ``point`` to the segment a-b: success is tested on the whole flown step."""
+    ab = b - a
+    denom = float(ab @ ab)
+    t = 0.0 if denom == 0 else min(max(float((point - a) @ ab) / denom, 0.0), 1.0)
+    closest = a + t * ab
+    return float(np.linalg.norm(point - closest))

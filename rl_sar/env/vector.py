@@ -1,0 +1,61 @@
+"""Several ``SAREnv`` stepped together, over ``gymnasium.vector``.
+
+Autoreset mode: ``AutoresetMode.SAME_STEP``. On the step that ends an episode
+the vector env resets that sub-env at once: it returns the *reset*
+observation, and the episode's real last observation is in
+``info["final_obs"]`` (and its info in ``info["final_info"]``). Every step is
+then a real transition, and the trainer takes ``next_obs`` from
+``final_obs`` where an episode ended (Gymnasium docs, "Autoreset modes"),
+so no reset observation ever enters the replay buffer as a next state.
+
+Sync or async: ``SyncVectorEnv`` by default. Measured here (``bench/env_throughput.py``),
+an ``AsyncVectorEnv`` round trip costs more than this env's step, so with
+2 cores the subprocesses only slow it down.
+"""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import gymnasium as gym
+import numpy as np
+from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
+
+from rl_sar.config import EnvConfig
+from rl_sar.env.sar_env import SAREnv
+
+DEFAULT_MAX_EPISODE_STEPS = 200
+
+
+def make_env(config: EnvConfig | None = None, max_episode_steps: int | None = None) -> SAREnv:
+    """One bare ``SAREnv`` (no wrappers): the step limit is enforced by the env itself."""
+    cfg = config or EnvConfig()
+    if cfg.max_episode_steps is None:
+        import dataclasses
+        cfg = dataclasses.replace(cfg, max_episode_steps=max_episode_steps or DEFAULT_MAX_EPISODE_STEPS)
+    return SAREnv(cfg)
+
+
+def make_vector_env(
+    n: int,
+    config: EnvConfig | None = None,
+    mode: Literal["sync", "async"] = "sync",
+    max_episode_steps: int | None = None,
+) -> gym.vector.VectorEnv:
+    """``n`` independent envs with ``AutoresetMode.SAME_STEP``.
+
+    Seed them with ``vec.reset(seed=s)``: sub-env i gets seed s + i, so each
+    starts in its own arena and draws its own later arenas from its own rng.
+    """
+    if n <= 0:
+        raise ValueError(f"n must be > 0, got {n}")
+    if mode not in ("sync", "async"):
+        raise ValueError(f"mode must be 'sync' or 'async', got {mode!r}")
+    fns = [lambda: make_env(config, max_episode_steps) for _ in range(n)]
+    cls = SyncVectorEnv if mode == "sync" else AsyncVectorEnv
+    return cls(fns, autoreset_mode=AutoresetMode.SAME_STEP)
+
+
+def episode_ends(terminated: np.ndarray, truncated: np.ndarray) -> np.ndarray:
+    """Indices of the sub-envs whose episode ended on this step."""
+    return np.flatnonzero(np.logical_or(terminated, truncated))

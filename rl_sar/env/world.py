@@ -1,0 +1,317 @@
+"""The procedural forest-and-village arena as plain data (paper section 6.1).
+
+Nothing here touches PyBullet: :func:`generate_world` draws primitive shapes
+from an injected ``np.random.Generator`` and :class:`World` answers geometric
+questions about them (clearance of a point, line of sight, an occupancy grid)
+with numpy. ``rl_sar.env.sim`` turns a ``World`` into PyBullet bodies, and the
+evaluation uses the same data for its maps, shortest paths and coverage.
+
+Obstacles are drawn as cylinders (vertical, or lying down for logs), boxes and
+spheres. For 2-D questions at flight level each obstacle that reaches into the
+drone's altitude band has a *footprint*: a circle or a rotated rectangle, the
+largest horizontal cross-section it has inside the band.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Literal, Sequence
+
+import numpy as np
+
+from rl_sar.config import EnvConfig
+
+Shape = Literal["cylinder", "box", "sphere"]
+
+# One colour per wall so the camera can tell them apart (issue 2); the GUI adds text labels.
+WALL_COLOURS: dict[str, tuple[float, float, float, float]] = {
+    "N": (0.85, 0.15, 0.15, 1.0),  # red
+    "E": (0.15, 0.65, 0.20, 1.0),  # green
+    "S": (0.15, 0.30, 0.85, 1.0),  # blue
+    "W": (0.90, 0.80, 0.15, 1.0),  # yellow
+}
+WALL_THICKNESS_M = 1.0
+WALL_HEIGHT_M = 6.0
+VICTIM_RADIUS_M = 0.25
+VICTIM_HEIGHT_M = 1.7
+VICTIM_COLOUR = (1.0, 0.0, 1.0, 1.0)  # magenta: the colour the detector looks for (paper 6.4)
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """One primitive shape of the arena, in world coordinates (m, rad)."""
+
+    kind: str
+    """What it depicts: tree_trunk, canopy, rock, log, building, crate, post, barrier, barrel, wall."""
+    shape: Shape
+    position: tuple[float, float, float]
+    """Centre of the shape."""
+    radius: float = 0.0
+    """Cylinder or sphere radius."""
+    length: float = 0.0
+    """Cylinder length along its axis."""
+    half_extents: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """Box half sizes along its own axes."""
+    yaw: float = 0.0
+    """Rotation about the vertical axis."""
+    lying: bool = False
+    """A cylinder whose axis is horizontal (along ``yaw``) instead of vertical."""
+    colour: tuple[float, float, float, float] = (0.5, 0.5, 0.5, 1.0)
+    collides: bool = True
+    """False for shapes that are only seen (canopies above the flight band): they cost no collision shape."""
+
+    @property
+    def z_range(self) -> tuple[float, float]:
+        """Lowest and highest point of the shape."""
+        z = self.position[2]
+        if self.shape == "sphere" or (self.shape == "cylinder" and self.lying):
+            return z - self.radius, z + self.radius
+        if self.shape == "cylinder":
+            return z - self.length / 2, z + self.length / 2
+        return z - self.half_extents[2], z + self.half_extents[2]
+
+    def footprint(self) -> tuple[str, tuple[float, ...]]:
+        """Largest horizontal cross-section: ("circle", (x, y, r)) or ("rect", (x, y, hx, hy, yaw))."""
+        x, y, _ = self.position
+        if self.shape == "sphere" or (self.shape == "cylinder" and not self.lying):
+            return "circle", (x, y, self.radius)
+        if self.shape == "cylinder":  # a log: a rectangle along its axis
+            return "rect", (x, y, self.length / 2, self.radius, self.yaw)
+        return "rect", (x, y, self.half_extents[0], self.half_extents[1], self.yaw)
+
+
+@dataclass(frozen=True)
+class World:
+    """An arena: its obstacles, walls and the 2-D footprints that reach the flight band."""
+
+    half_size: float
+    """Walls' inner faces stand at +-half_size, m."""
+    obstacles: tuple[Obstacle, ...]
+    walls: tuple[Obstacle, ...]
+    band: tuple[float, float]
+    """Heights the drone's body can occupy (altitude band widened by the drone's radius), m."""
+    seed: int | None = None
+    circles: np.ndarray = dataclasses.field(repr=False, default=None)  # (n, 3): x, y, r
+    rects: np.ndarray = dataclasses.field(repr=False, default=None)    # (m, 5): x, y, hx, hy, yaw
+
+    @classmethod
+    def from_obstacles(cls, half_size: float, obstacles: Sequence[Obstacle], band: tuple[float, float],
+                       seed: int | None = None) -> "World":
+        """Build a world and index the footprints of the obstacles that reach ``band``."""
+        walls = tuple(make_walls(half_size))
+        circles, rects = [], []
+        for ob in obstacles:
+            lo, hi = ob.z_range
+            if not ob.collides or hi < band[0] or lo > band[1]:
+                continue  # canopies above and low logs below the flight band
+            kind, params = ob.footprint()
+            (circles if kind == "circle" else rects).append(params)
+        return cls(
+            half_size=half_size,
+            obstacles=tuple(obstacles),
+            walls=walls,
+            band=band,
+            seed=seed,
+            circles=np.asarray(circles, dtype=np.float64).reshape(-1, 3),
+            rects=np.asarray(rects, dtype=np.float64).reshape(-1, 5),
+        )
+
+    # --- 2-D geometry at flight level -------------------------------------------------------
+
+    def clearance(self, xy: np.ndarray) -> np.ndarray:
+        """Distance from each point (..., 2) to the nearest obstacle footprint or wall, m.
+
+        Negative inside an obstacle. Walls count: their inner faces are at +-half_size.
+        """
+        pts = np.asarray(xy, dtype=np.float64)
+        flat = pts.reshape(-1, 2)
+        best = self.half_size - np.abs(flat).max(axis=1)
+        if len(self.circles):
+            d = flat[:, None, :] - self.circles[None, :, :2]
+            dist = np.sqrt((d ** 2).sum(-1)) - self.circles[None, :, 2]
+            best = np.minimum(best, dist.min(axis=1))
+        if len(self.rects):
+            r = self.rects
+            d = flat[:, None, :] - r[None, :, :2]
+            c, s = np.cos(r[:, 4]), np.sin(r[:, 4])
+            # Into each rectangle's own frame, then the signed distance of an axis-aligned box.
+            lx = np.abs(d[..., 0] * c + d[..., 1] * s) - r[:, 2]
+            ly = np.abs(-d[..., 0] * s + d[..., 1] * c) - r[:, 3]
+            outside = np.sqrt(np.maximum(lx, 0) ** 2 + np.maximum(ly, 0) ** 2)
+            inside = np.minimum(np.maximum(lx, ly), 0)
+            best = np.minimum(best, (outside + inside).min(axis=1))
+        return best.reshape(pts.shape[:-1])
+
+    def is_free(self, xy, margin: float) -> np.ndarray:
+        """True where a disk of radius ``margin`` around the point touches nothing."""
+        return self.clearance(xy) > margin
+
+    def occupancy_grid(self, resolution: float = 1.0) -> tuple[np.ndarray, tuple[float, float]]:
+        """Boolean grid [ny, nx] of cells whose centre lies within half a cell of an obstacle.
+
+        Returns the grid and the (x, y) of cell (0, 0)'s lower-left corner. Row index is y.
+        """
+        n = int(round(2 * self.half_size / resolution))
+        centres = -self.half_size + resolution * (np.arange(n) + 0.5)
+        gx, gy = np.meshgrid(centres, centres)
+        cl = self.clearance(np.stack([gx, gy], axis=-1))
+        return cl < resolution / 2, (-self.half_size, -self.half_size)
+
+    def segment_clear(self, a, b, margin: float, step: float = 0.1) -> bool:
+        """True if a disk of radius ``margin`` can slide from ``a`` to ``b`` touching nothing."""
+        a, b = np.asarray(a, float)[:2], np.asarray(b, float)[:2]
+        n = max(2, int(np.ceil(np.linalg.norm(b - a) / step)) + 1)
+        pts = a + (b - a) * np.linspace(0.0, 1.0, n)[:, None]
+        return bool(self.is_free(pts, margin).all())
+
+    def sample_free(self, rng: np.random.Generator, margin: float, n: int = 1,
+                    centre=(0.0, 0.0), radius: float | None = None, max_tries: int = 10_000) -> np.ndarray:
+        """Draw ``n`` points (n, 2) whose clearance exceeds ``margin``.
+
+        Points are uniform in the arena, or in a disk of ``radius`` around ``centre``.
+        """
+        out = np.empty((0, 2))
+        tries = 0
+        while len(out) < n:
+            if tries >= max_tries:
+                raise RuntimeError(f"no free point with clearance {margin} m after {max_tries} draws "
+                                   f"(centre {centre}, radius {radius}): the arena is too dense")
+            k = 256
+            tries += k
+            if radius is None:
+                cand = rng.uniform(-self.half_size, self.half_size, size=(k, 2))
+            else:
+                r = radius * np.sqrt(rng.uniform(0.0, 1.0, k))
+                th = rng.uniform(-math.pi, math.pi, k)
+                cand = np.asarray(centre, float)[:2] + np.stack([r * np.cos(th), r * np.sin(th)], 1)
+            out = np.concatenate([out, cand[self.is_free(cand, margin)]])
+        return out[:n]
+
+
+def make_walls(half_size: float) -> list[Obstacle]:
+    """Four boundary walls whose inner faces stand at +-half_size."""
+    t, h = WALL_THICKNESS_M, WALL_HEIGHT_M
+    span = half_size + t
+    off = half_size + t / 2
+    specs = {
+        "N": ((0.0, off), (span, t / 2)),
+        "S": ((0.0, -off), (span, t / 2)),
+        "E": ((off, 0.0), (t / 2, span)),
+        "W": ((-off, 0.0), (t / 2, span)),
+    }
+    return [
+        Obstacle(kind=f"wall_{name}", shape="box", position=(x, y, h / 2),
+                 half_extents=(hx, hy, h / 2), colour=WALL_COLOURS[name])
+        for name, ((x, y), (hx, hy)) in specs.items()
+    ]
+
+
+def generate_world(cfg: EnvConfig, rng: np.random.Generator, seed: int | None = None) -> World:
+    """Draw an arena: buildings, trees, rocks, logs and small artificial obstacles.
+
+    Counts are ``cfg.n_*`` times ``cfg.obstacle_density``. Buildings are placed
+    first and kept apart; everything else avoids the buildings and the
+    ``clear_centre_radius_m`` disk. Obstacles may touch each other (a forest does).
+    """
+    hs = cfg.half_size_m
+    lo_band, hi_band = cfg.altitude_band_m
+    band = (lo_band - cfg.drone_radius_m, hi_band + cfg.drone_radius_m)
+    counts = {name: int(round(getattr(cfg, f"n_{name}") * cfg.obstacle_density))
+              for name in ("buildings", "trees", "rocks", "logs", "artificial")}
+    obstacles: list[Obstacle] = []
+    building_boxes: list[tuple[float, float, float]] = []  # x, y, bounding radius
+
+    def spot(radius: float, keep_off_buildings: float = 0.3) -> tuple[float, float] | None:
+        """A centre for a shape of bounding ``radius``, clear of buildings, the centre disk and walls."""
+        for _ in range(50):
+            x, y = rng.uniform(-hs + radius + 0.5, hs - radius - 0.5, size=2)
+            if math.hypot(x, y) < cfg.clear_centre_radius_m + radius:
+                continue
+            if all(math.hypot(x - bx, y - by) > br + radius + keep_off_buildings
+                   for bx, by, br in building_boxes):
+                return float(x), float(y)
+        return None
+
+    for _ in range(counts["buildings"]):
+        hx, hy = rng.uniform(2.0, 4.0, size=2)
+        height = rng.uniform(4.0, 10.0)
+        yaw = float(rng.choice([0.0, math.pi / 2]) + rng.uniform(-0.3, 0.3))
+        xy = spot(math.hypot(hx, hy), keep_off_buildings=2.0)
+        if xy is None:
+            continue
+        building_boxes.append((xy[0], xy[1], math.hypot(hx, hy)))
+        shade = rng.uniform(0.55, 0.8)
+        obstacles.append(Obstacle("building", "box", (xy[0], xy[1], height / 2),
+                                  half_extents=(hx, hy, height / 2), yaw=yaw,
+                                  colour=(shade, shade * 0.92, shade * 0.8, 1.0)))
+
+    for _ in range(counts["trees"]):
+        r = rng.uniform(0.15, 0.4)
+        h = rng.uniform(4.5, 9.0)
+        xy = spot(r)
+        if xy is None:
+            continue
+        obstacles.append(Obstacle("tree_trunk", "cylinder", (xy[0], xy[1], h / 2), radius=r, length=h,
+                                  colour=(0.40, 0.26, 0.13, 1.0)))
+        # The canopy stays above the flight band, so at flight level a tree is its trunk. It is a
+        # box because curved shapes cost about 0.6 ms each to build (tessellated for the renderer)
+        # and boxes 0.03 ms (measured; the README's "Choices" section).
+        canopy = rng.uniform(1.0, min(2.5, h - hi_band - cfg.drone_radius_m - 0.3))
+        obstacles.append(Obstacle("canopy", "box", (xy[0], xy[1], h), half_extents=(canopy, canopy, canopy * 0.8),
+                                  yaw=float(rng.uniform(0, math.pi / 2)),
+                                  colour=(0.12, rng.uniform(0.35, 0.55), 0.12, 1.0), collides=False))
+
+    for _ in range(counts["rocks"]):
+        grey = rng.uniform(0.35, 0.55)
+        hx, hy, hz = rng.uniform(0.2, 0.7, size=3)
+        xy = spot(math.hypot(hx, hy))
+        if xy is not None:
+            obstacles.append(Obstacle("rock", "box", (xy[0], xy[1], hz), half_extents=(hx, hy, hz),
+                                      yaw=float(rng.uniform(-math.pi, math.pi)),
+                                      colour=(grey, grey, grey * 0.95, 1.0)))
+
+    for _ in range(counts["logs"]):
+        r = rng.uniform(0.15, 0.35)
+        length = rng.uniform(2.0, 5.0)
+        xy = spot(length / 2)
+        if xy is not None:
+            obstacles.append(Obstacle("log", "cylinder", (xy[0], xy[1], r), radius=r, length=length,
+                                      yaw=float(rng.uniform(-math.pi, math.pi)), lying=True,
+                                      colour=(0.45, 0.30, 0.16, 1.0)))
+
+    for _ in range(counts["artificial"]):
+        kind = rng.choice(["crate", "post", "barrier", "barrel"])
+        yaw = float(rng.uniform(-math.pi, math.pi))
+        if kind == "crate":
+            hx, hy = rng.uniform(0.3, 0.7, size=2)
+            hz = rng.uniform(0.6, 1.3)
+            xy = spot(math.hypot(hx, hy))
+            ob = None if xy is None else Obstacle("crate", "box", (xy[0], xy[1], hz), half_extents=(hx, hy, hz),
+                                                  yaw=yaw, colour=(0.65, 0.45, 0.2, 1.0))
+        elif kind == "post":
+            r, h = rng.uniform(0.1, 0.2), rng.uniform(2.5, 4.0)
+            xy = spot(r)
+            ob = None if xy is None else Obstacle("post", "cylinder", (xy[0], xy[1], h / 2), radius=r, length=h,
+                                                  colour=(0.2, 0.2, 0.22, 1.0))
+        elif kind == "barrier":
+            hx, hy, hz = rng.uniform(1.0, 2.0), 0.1, rng.uniform(0.8, 1.3)
+            xy = spot(hx)
+            ob = None if xy is None else Obstacle("barrier", "box", (xy[0], xy[1], hz), half_extents=(hx, hy, hz),
+                                                  yaw=yaw, colour=(0.95, 0.55, 0.1, 1.0))
+        else:
+            r, h = rng.uniform(0.3, 0.45), rng.uniform(1.2, 2.4)
+            xy = spot(r)
+            ob = None if xy is None else Obstacle("barrel", "cylinder", (xy[0], xy[1], h / 2), radius=r, length=h,
+                                                  colour=(0.1, 0.35, 0.6, 1.0))
+        if ob is not None:
+            obstacles.append(ob)
+
+    return World.from_obstacles(hs, obstacles, band, seed=seed)
+
+
+def victim_obstacle(xy: Sequence[float]) -> Obstacle:
+    """A victim: a magenta cylinder of human size standing on the ground (paper 6.4)."""
+    return Obstacle("victim", "cylinder", (float(xy[0]), float(xy[1]), VICTIM_HEIGHT_M / 2),
+                    radius=VICTIM_RADIUS_M, length=VICTIM_HEIGHT_M, colour=VICTIM_COLOUR)

@@ -1,0 +1,307 @@
+"""A client for any OpenAI-compatible chat-completions endpoint (paper 5.1: Gemma 3 4B, low temperature).
+
+One POST to ``{base_url}/chat/completions`` per attempt, over httpx, with explicit connect and
+read timeouts. Retries, with exponential backoff and jitter, happen only where trying again can
+help: timeouts, connection errors, HTTP 408, 429 and 5xx (and the same codes reported inside a
+200 body, as OpenRouter does for upstream failures). A server's ``Retry-After`` (seconds or an
+HTTP date) is honoured up to ``retry_after_max_s``. Other 4xx (400 bad request, 401/403 bad key)
+fail at once: repeating them cannot succeed.
+
+The API key is read from the environment variable named by ``LLMConfig.api_key_env`` and is
+sent only as ``Authorization: Bearer ...``. It is kept out of every log line, exception message,
+repr and returned text: whatever the server sends back passes through ``_redact`` first, in case
+a misbehaving proxy echoes the request headers.
+"""
+
+from __future__ import annotations
+
+import email.utils
+import json
+import logging
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from typing import Any, Callable, Mapping, Optional, Protocol, Sequence
+
+import httpx
+
+from rl_sar.llm.config import LLMConfig
+
+logger = logging.getLogger(__name__)
+
+RETRYABLE_STATUS = frozenset({408, 429}) | frozenset(range(500, 600))
+_SNIPPET_CHARS = 300
+
+
+class JitterRNG(Protocol):
+    """Anything with ``random() -> float in [0, 1)``: np.random.Generator or random.Random."""
+
+    def random(self) -> float: ...
+
+
+@dataclass(frozen=True)
+class AttemptRecord:
+    """One HTTP attempt."""
+
+    attempt: int
+    """1 for the first attempt."""
+    status: Optional[int]
+    """HTTP status code, None when no response came back."""
+    error: Optional[str]
+    """Why the attempt failed (an exception class or the body's error), None on success."""
+    latency_s: float
+    """Time from sending the request to the reply or the failure, s."""
+    wait_s: float = 0.0
+    """Time slept after this attempt before the next one, s."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"attempt": self.attempt, "status": self.status, "error": self.error,
+                "latency_s": self.latency_s, "wait_s": self.wait_s}
+
+
+@dataclass(frozen=True)
+class ChatResult:
+    """A successful chat completion."""
+
+    text: str
+    """The assistant message's content."""
+    latency_s: float
+    """Time of the whole call, every attempt and wait included, s."""
+    attempts: tuple[AttemptRecord, ...]
+    """Every attempt, the successful last one included."""
+    model: str
+    """The model the server says answered (the requested one if it does not say)."""
+    request_body: dict[str, Any] = field(repr=False)
+    """The JSON body that was POSTed (no headers: the key is never in it)."""
+
+
+class LLMError(RuntimeError):
+    """A chat completion that failed after its last attempt."""
+
+    def __init__(self, message: str, *, attempts: Sequence[AttemptRecord] = (), latency_s: float = 0.0,
+                 request_body: Optional[dict[str, Any]] = None) -> None:
+        super().__init__(message)
+        self.attempts = tuple(attempts)
+        self.latency_s = latency_s
+        self.request_body = request_body
+
+
+class LLMTimeoutError(LLMError):
+    """The server did not connect or answer within the timeouts."""
+
+
+class LLMConnectionError(LLMError):
+    """The connection failed (refused, reset, closed without a response)."""
+
+
+class LLMHTTPError(LLMError):
+    """The server answered with an HTTP error status."""
+
+    def __init__(self, message: str, *, status: int, **kwargs: Any) -> None:
+        super().__init__(message, **kwargs)
+        self.status = status
+
+
+class LLMResponseError(LLMError):
+    """The server answered 200 but the body carries an error, no choices or no content."""
+
+
+class _AttemptFailed(Exception):
+    """Internal: one attempt failed; ``retryable`` says whether another may succeed."""
+
+    def __init__(self, kind: type[LLMError], message: str, *, status: Optional[int], retryable: bool,
+                 retry_after_s: Optional[float] = None) -> None:
+        super().__init__(message)
+        self.kind = kind
+        self.status = status
+        self.retryable = retryable
+        self.retry_after_s = retry_after_s
+
+
+def parse_retry_after(value: Optional[str], now: Optional[datetime] = None) -> Optional[float]:
+    """Seconds to wait from a ``Retry-After`` header: delta-seconds or an HTTP date (RFC 9110 10.2.3)."""
+    if value is None:
+        return None
+    value = value.strip()
+    try:
+        seconds = float(value)
+    except ValueError:
+        try:
+            when = email.utils.parsedate_to_datetime(value)
+        except (TypeError, ValueError, IndexError):
+            return None
+        if when.tzinfo is None:
+            when = when.replace(tzinfo=timezone.utc)
+        seconds = (when - (now or datetime.now(timezone.utc))).total_seconds()
+    if not math.isfinite(seconds):
+        return None
+    return max(0.0, seconds)
+
+
+class ChatClient:
+    """Chat completions over httpx with bounded retries.
+
+    ``rng`` draws the backoff jitter (np.random.Generator or random.Random, seeded by the
+    caller); ``sleep`` waits between attempts (tests pass a recorder so nothing really waits);
+    ``environ`` is where the key is looked up (default ``os.environ``); ``transport`` is an
+    optional httpx transport.
+    """
+
+    def __init__(self, config: LLMConfig, *, rng: JitterRNG, sleep: Callable[[float], None] = time.sleep,
+                 environ: Optional[Mapping[str, str]] = None,
+                 transport: Optional[httpx.BaseTransport] = None) -> None:
+        self.config = config
+        self._rng = rng
+        self._sleep = sleep
+        env = os.environ if environ is None else environ
+        key = env.get(config.api_key_env, "") if config.api_key_env else ""
+        self.__key = key.strip()
+        if not self.__key and not _is_local(config.base_url):
+            logger.warning("no API key in $%s for %s: requests will carry no Authorization header",
+                           config.api_key_env or "(none)", config.base_url)
+        timeout = httpx.Timeout(connect=config.connect_timeout_s, read=config.read_timeout_s,
+                                write=config.read_timeout_s, pool=config.connect_timeout_s)
+        self._http = httpx.Client(timeout=timeout, transport=transport)
+
+    def __repr__(self) -> str:
+        return (f"ChatClient(url={self.config.chat_url!r}, model={self.config.model!r}, "
+                f"api_key={'set' if self.__key else 'none'})")
+
+    @property
+    def has_api_key(self) -> bool:
+        """Whether a key was found (without revealing it)."""
+        return bool(self.__key)
+
+    def close(self) -> None:
+        self._http.close()
+
+    def __enter__(self) -> "ChatClient":
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def build_body(self, messages: Sequence[Mapping[str, str]],
+                   response_format: Optional[dict[str, Any]] = None) -> dict[str, Any]:
+        """The JSON body of a request; ``response_format`` is included only with ``json_schema`` on."""
+        body: dict[str, Any] = {
+            "model": self.config.model,
+            "messages": [dict(m) for m in messages],
+            "temperature": self.config.temperature,
+            "max_tokens": self.config.max_tokens,
+        }
+        if self.config.json_schema and response_format is not None:
+            body["response_format"] = response_format
+        return body
+
+    def chat(self, messages: Sequence[Mapping[str, str]],
+             response_format: Optional[dict[str, Any]] = None) -> ChatResult:
+        """One chat completion; raises an LLMError subclass after the last attempt."""
+        body = self.build_body(messages, response_format)
+        headers = {"Content-Type": "application/json"}
+        if self.__key:
+            headers["Authorization"] = f"Bearer {self.__key}"
+        attempts: list[AttemptRecord] = []
+        t_call = time.perf_counter()
+        n = self.config.max_attempts
+        for attempt in range(1, n + 1):
+            t0 = time.perf_counter()
+            try:
+                text, model = self._attempt(body, headers)
+            except _AttemptFailed as failure:
+                latency = time.perf_counter() - t0
+                last = attempt == n or not failure.retryable
+                wait = 0.0 if last else self._wait_s(attempt, failure.retry_after_s)
+                record = AttemptRecord(attempt, failure.status, str(failure), latency, wait)
+                attempts.append(record)
+                logger.log(logging.ERROR if last else logging.WARNING,
+                           "llm attempt %d/%d failed after %.3fs: %s%s", attempt, n, latency, failure,
+                           "" if last else f"; retrying in {wait:.2f}s")
+                if last:
+                    total = time.perf_counter() - t_call
+                    kwargs: dict[str, Any] = {"attempts": attempts, "latency_s": total, "request_body": body}
+                    message = (f"{self.config.chat_url} failed after {attempt} attempt(s) "
+                               f"in {total:.2f}s: {failure}")
+                    if failure.kind is LLMHTTPError:
+                        raise LLMHTTPError(message, status=failure.status, **kwargs)
+                    raise failure.kind(message, **kwargs)
+                self._sleep(wait)
+                continue
+            latency = time.perf_counter() - t0
+            attempts.append(AttemptRecord(attempt, 200, None, latency))
+            total = time.perf_counter() - t_call
+            logger.info("llm attempt %d/%d ok in %.3fs (call %.3fs)", attempt, n, latency, total)
+            return ChatResult(text=text, latency_s=total, attempts=tuple(attempts), model=model,
+                              request_body=body)
+        raise AssertionError("unreachable: the last attempt returns or raises")
+
+    # -- one attempt ------------------------------------------------------------------------
+
+    def _attempt(self, body: dict[str, Any], headers: dict[str, str]) -> tuple[str, str]:
+        try:
+            response = self._http.post(self.config.chat_url, json=body, headers=headers)
+        except httpx.TimeoutException as exc:
+            raise _AttemptFailed(LLMTimeoutError, f"{type(exc).__name__}: {self._redact(str(exc))}",
+                                 status=None, retryable=True) from None
+        except httpx.TransportError as exc:
+            raise _AttemptFailed(LLMConnectionError, f"{type(exc).__name__}: {self._redact(str(exc))}",
+                                 status=None, retryable=True) from None
+        status = response.status_code
+        if status != 200:
+            retry_after = parse_retry_after(response.headers.get("Retry-After"))
+            raise _AttemptFailed(LLMHTTPError, f"HTTP {status}: {self._snippet(response.text)}",
+                                 status=status, retryable=status in RETRYABLE_STATUS,
+                                 retry_after_s=retry_after)
+        try:
+            data = response.json()
+        except ValueError:
+            raise _AttemptFailed(LLMResponseError, f"200 with a body that is not JSON: "
+                                 f"{self._snippet(response.text)}", status=200, retryable=False) from None
+        if not isinstance(data, dict):
+            raise _AttemptFailed(LLMResponseError, f"200 with a non-object body: {self._snippet(response.text)}",
+                                 status=200, retryable=False)
+        if data.get("error"):
+            # OpenRouter reports upstream failures as 200 + {"error": {"code": 502, ...}}.
+            error = data["error"]
+            code = error.get("code") if isinstance(error, dict) else None
+            message = error.get("message", error) if isinstance(error, dict) else error
+            retryable = isinstance(code, int) and code in RETRYABLE_STATUS
+            raise _AttemptFailed(LLMResponseError, f"200 with an error in the body (code {code}): "
+                                 f"{self._snippet(str(message))}", status=200, retryable=retryable,
+                                 retry_after_s=parse_retry_after(response.headers.get("Retry-After")))
+        choices = data.get("choices")
+        if not isinstance(choices, list) or not choices:
+            raise _AttemptFailed(LLMResponseError, "200 with no choices", status=200, retryable=False)
+        first = choices[0] if isinstance(choices[0], dict) else {}
+        message = first.get("message") if isinstance(first.get("message"), dict) else {}
+        content = message.get("content")
+        if not isinstance(content, str) or not content.strip():
+            raise _AttemptFailed(LLMResponseError, f"200 with no content (finish_reason "
+                                 f"{first.get('finish_reason')!r})", status=200, retryable=False)
+        model = data.get("model") if isinstance(data.get("model"), str) else self.config.model
+        return self._redact(content), self._redact(model)
+
+    def _wait_s(self, attempt: int, retry_after_s: Optional[float]) -> float:
+        """Seconds to sleep after failed attempt number ``attempt``."""
+        if retry_after_s is not None:
+            if retry_after_s > self.config.retry_after_max_s:
+                logger.warning("Retry-After %.1fs capped at %.1fs", retry_after_s, self.config.retry_after_max_s)
+            return min(retry_after_s, self.config.retry_after_max_s)
+        # Exponential backoff with "equal jitter": half fixed, half uniform, so that clients
+        # that failed together do not retry together, yet none retries at once.
+        ceiling = min(self.config.backoff_max_s, self.config.backoff_base_s * 2.0 ** (attempt - 1))
+        return ceiling * (0.5 + 0.5 * float(self._rng.random()))
+
+    def _redact(self, text: str) -> str:
+        return text.replace(self.__key, "[REDACTED]") if self.__key else text
+
+    def _snippet(self, text: str) -> str:
+        text = self._redact(text)
+        return text if len(text) <= _SNIPPET_CHARS else text[:_SNIPPET_CHARS] + "..."
+
+
+def _is_local(url: str) -> bool:
+    host = httpx.URL(url).host
+    return host in ("localhost", "127.0.0.1", "::1") or host.endswith(".local")
