@@ -442,8 +442,7 @@ def observe_camera(grid: OccupancyGrid, observed_mask: np.ndarray, position_xy, 
     blocking &= ~((iyc == own_iy) & (ixc == own_ix) & inside)
     # A sample is seen when no sample up to and including it along its ray is blocking.
     seen = ~np.logical_or.accumulate(blocking, axis=1)
-    seen_cells = np.unique(iyc[seen] * nx + ixc[seen])
-    seen_cells = np.append(seen_cells, own_iy * nx + own_ix)
+    seen_cells = np.unique(np.append(iyc[seen] * nx + ixc[seen], own_iy * nx + own_ix))
     cy, cx = np.divmod(seen_cells, nx)
     ccx, ccy = grid.cell_center(cy, cx)
     dx, dy = ccx - px, ccy - py
