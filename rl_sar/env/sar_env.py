@@ -83,7 +83,8 @@ class SAREnv(gym.Env):
     ``spawn_clearance_m`` of free space around the drone, and a goal at a
     distance drawn from ``goal_distance_m`` (3-10 m) with the same clearance,
     both from ``self.np_random``. ``options`` may give ``start`` and ``goal``
-    ((x, y) or (x, y, z)), ``victims`` (list of (x, y)), ``arena_seed``. The
+    ((x, y) or (x, y, z)), ``victims`` (list of (x, y)), ``arena_seed``,
+    ``start_yaw`` (rad) and ``world`` (a hand-made :class:`World`, built in place of a drawn arena). The
     goal can also change during an episode with :meth:`set_goal` (the mission
     controller does this).
 
@@ -145,22 +146,36 @@ class SAREnv(gym.Env):
         self.episodes_in_arena = 0
         self.victims = []
 
+    def _use_world(self, world: World) -> None:
+        """Build a given arena (tests, hand-made scenes); it then lasts like a drawn one."""
+        if not isinstance(world, World):
+            raise ValueError(f"options['world'] must be a World, got {type(world).__name__}")
+        if world.half_size != self.config.half_size_m:
+            raise ValueError(f"world half_size {world.half_size} differs from the config's {self.config.half_size_m}")
+        self.world = world
+        self.sim.build(world)
+        self.arena_seed = None  # not a drawn arena: a later seed must build its own
+        self.episodes_in_arena = 0
+        self.victims = []
+
     # --- Gymnasium API ---------------------------------------------------------------------------
 
     def reset(self, *, seed: Optional[int] = None, options: Optional[dict[str, Any]] = None):
         super().reset(seed=seed)
         options = dict(options or {})
-        unknown = set(options) - {"start", "goal", "victims", "arena_seed", "start_yaw"}
+        unknown = set(options) - {"start", "goal", "victims", "arena_seed", "start_yaw", "world"}
         if unknown:
             raise ValueError(f"unknown reset options {sorted(unknown)}; known: start, goal, victims, "
-                             f"arena_seed, start_yaw")
+                             f"arena_seed, start_yaw, world")
         cfg = self.config
-        if "arena_seed" in options:
+        if "world" in options:
+            self._use_world(options["world"])
+        elif "arena_seed" in options:
             self._build_arena(int(options["arena_seed"]))
         elif seed is not None:
             self._build_arena(int(seed))
         elif self.world is None or self.episodes_in_arena >= cfg.arena_every:
-            self._build_arena(int(self.np_random.integers(2**31 - 1)))
+            self._build_arena(int(self.np_random.integers(2**30)))  # validation seeds lie above 2**30
         self.episodes_in_arena += 1
 
         if "victims" in options:
@@ -195,7 +210,7 @@ class SAREnv(gym.Env):
         self._prev_dist = float(np.linalg.norm(goal - start))
         self._steps = 0
         self._done = False
-        self._limit = cfg.max_episode_steps or (self.spec.max_episode_steps if self.spec else None)
+        self._limit = cfg.max_episode_steps or _registered_limit(self.spec)
         self.sim.move_drone(self._pos, self._yaw)
         self._lidar = self.lidar.scan(self._pos, self._yaw)
         return self._observation(), self._info()
@@ -243,13 +258,14 @@ class SAREnv(gym.Env):
         reward = terms["progress"] + terms["proximity"] + terms["collision"] + terms["success"]
         self._prev_dist = dist
 
-        terminated = success or collision or out_of_bounds
+        terminated = (success and cfg.terminate_on_goal) or collision or out_of_bounds
         truncated = (not terminated) and self._limit is not None and self._steps >= self._limit
         info = self._info()
         info["reward_terms"] = terms
+        info["goal_reached"] = success
         if terminated or truncated:
             self._done = True
-            info["termination_reason"] = ("success" if success else "collision" if collision
+            info["termination_reason"] = ("success" if success and cfg.terminate_on_goal else "collision" if collision
                                           else "out_of_bounds" if out_of_bounds else "timeout")
         if self.render_mode == "human":
             self._follow_camera()
@@ -372,6 +388,23 @@ class SAREnv(gym.Env):
         import pybullet as p
         p.resetDebugVisualizerCamera(6.0, math.degrees(self.camera_yaw) - 90, -35, self._pos.tolist(),
                                      physicsClientId=self.sim.client)
+
+
+def _registered_limit(spec) -> int | None:
+    """The step limit registered for the env's id.
+
+    ``gymnasium.make`` hands the unwrapped env a spec with ``max_episode_steps=None``
+    (the TimeLimit wrapper holds the limit), so it is read back from the registry;
+    otherwise the timeout step would carry no ``termination_reason``.
+    """
+    if spec is None:
+        return None
+    if spec.max_episode_steps is not None:
+        return spec.max_episode_steps
+    try:
+        return gym.spec(spec.id).max_episode_steps
+    except gym.error.Error:
+        return None
 
 
 def _wrap(angle: float) -> float:

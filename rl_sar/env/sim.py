@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import logging
 import math
+import os
+import sys
 from typing import Sequence
 
 import numpy as np
@@ -43,6 +45,9 @@ class Simulator:
         self.drone_radius = drone_radius
         self.drone_mass = drone_mass
         self.gui = gui
+        if gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+            # PyBullet's GUI calls exit() when it finds no X server, killing the whole process (pybullet 3.2.7).
+            raise RuntimeError("render_mode='human' needs a display: DISPLAY is not set")
         self.client = p.connect(p.GUI if gui else p.DIRECT)
         if self.client < 0:
             raise RuntimeError("could not connect to PyBullet" + (" GUI (is there a display?)" if gui else ""))

@@ -1,0 +1,540 @@
+"""SAREnv: the Gymnasium contract, LiDAR geometry, episode ends, rewards, bad input, arenas, vector env, camera.
+
+Arena builds cost about 0.25 s at the default density, so most tests fly in
+hand-made scenes (``reset(options={"world": World})``) or in sparse arenas;
+only the tests about the default arena build it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pybullet as p
+import pytest
+from gymnasium.utils.env_checker import check_env
+from gymnasium.utils.passive_env_checker import env_render_passive_checker
+from gymnasium.vector import AutoresetMode
+
+import rl_sar
+from rl_sar.config import EnvConfig
+from rl_sar.env.sar_env import BODY9_ACTIONS, XYZ7_ACTIONS, SAREnv
+from rl_sar.env.vector import make_vector_env
+from rl_sar.env.world import Obstacle, World
+
+ENV_ID = rl_sar.ENV_ID
+EMPTY = EnvConfig(obstacle_density=0.0)
+SPARSE = EnvConfig(obstacle_density=0.05)
+HOVER, PX, MX, PY, MY = (XYZ7_ACTIONS.index(a) for a in ("hover", "+x", "-x", "+y", "-y"))
+BAND = (EMPTY.altitude_band_m[0] - EMPTY.drone_radius_m, EMPTY.altitude_band_m[1] + EMPTY.drone_radius_m)
+
+# A post 1.5 m east of the origin and a 1 m x 1 m block whose north face is 1 m south of it.
+POST = Obstacle("post", "cylinder", (1.5, 0.0, 1.5), radius=0.2, length=3.0)
+BLOCK = Obstacle("crate", "box", (0.0, -1.5, 1.5), half_extents=(0.5, 0.5, 1.5))
+
+
+def scene(*obstacles: Obstacle) -> World:
+    return World.from_obstacles(EMPTY.half_size_m, obstacles, BAND)
+
+
+def run(env, actions):
+    """Step through ``actions``; returns the list of (obs, reward, terminated, truncated, info)."""
+    out = []
+    for a in actions:
+        out.append(env.step(a))
+        if out[-1][2] or out[-1][3]:
+            break
+    return out
+
+
+def magenta(rgb: np.ndarray) -> np.ndarray:
+    c = rgb.astype(int)
+    return (c[..., 0] > 150) & (c[..., 2] > 150) & (c[..., 1] < 90)
+
+
+@pytest.fixture(scope="module")
+def dense_env():
+    """One env in the default arena of seed 0 (the only default-density build most tests share)."""
+    env = SAREnv(dataclasses.replace(EnvConfig(), arena_every=10_000, max_episode_steps=200))
+    env.reset(seed=0)
+    yield env
+    env.close()
+
+
+# --- Gymnasium contract --------------------------------------------------------------------------
+
+
+def test_check_env_passes_unwrapped_and_through_make():
+    # The render check is skipped: it would open render_mode="human", a GUI window; rgb_array is tested below.
+    env = gym.make(ENV_ID)
+    try:
+        check_env(env.unwrapped, skip_render_check=True)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # "different from the unwrapped version": intended here
+            check_env(env, skip_render_check=True)
+    finally:
+        env.close()
+
+
+def test_observations_stay_in_space_on_random_rollouts(dense_env):
+    env = dense_env
+    rng = np.random.default_rng(0)
+    obs, _ = env.reset()
+    lowest = 1.0
+    for _ in range(400):
+        assert obs.dtype == np.float32 and env.observation_space.contains(obs), obs
+        lowest = min(lowest, float(obs[:-2].min()))
+        obs, _, terminated, truncated, _ = env.step(int(rng.integers(env.action_space.n)))
+        if terminated or truncated:
+            assert env.observation_space.contains(obs), obs
+            obs, _ = env.reset()
+    assert lowest < 0.5, "random flights in the default arena should come near obstacles"
+
+
+def rollout(env, seed, n_steps=150):
+    rng = np.random.default_rng(123)
+    records = [env.reset(seed=seed)]
+    for _ in range(n_steps):
+        obs, reward, terminated, truncated, info = env.step(int(rng.integers(env.action_space.n)))
+        records.append((obs, reward, terminated, truncated, info))
+        if terminated or truncated:
+            records.append(env.reset())
+    return records
+
+
+def same(a, b) -> bool:
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(same(a[k], b[k]) for k in a)
+    if isinstance(a, (tuple, list)):
+        return len(a) == len(b) and all(same(x, y) for x, y in zip(a, b))
+    if isinstance(a, np.ndarray):
+        return a.dtype == b.dtype and np.array_equal(a, b)
+    return a == b
+
+
+def test_same_seed_same_rollout_different_seed_different_arena():
+    cfg = dataclasses.replace(EnvConfig(obstacle_density=0.1), arena_every=2, max_episode_steps=25)
+    a, b, c = SAREnv(cfg), SAREnv(cfg), SAREnv(cfg)
+    try:
+        ra, rb = rollout(a, seed=11), rollout(b, seed=11)
+        assert same(ra, rb)
+        assert sum(1 for r in ra if len(r) == 2) >= 4, "the rollout should span several episodes and arenas"
+        c.reset(seed=12)
+        a.reset(seed=11)
+        assert a.world.obstacles != c.world.obstacles
+        assert not np.array_equal(a.world.circles, c.world.circles)
+    finally:
+        for env in (a, b, c):
+            env.close()
+
+
+# --- LiDAR ---------------------------------------------------------------------------------------
+
+
+def ray_circle(o, d, centre, r):
+    """Distance along unit ray d from o to a circle, or inf."""
+    oc = o - centre
+    b = oc @ d
+    disc = b * b - (oc @ oc - r * r)
+    if disc < 0:
+        return math.inf
+    t = -b - math.sqrt(disc)
+    return t if t >= 0 else math.inf
+
+
+def ray_rect(o, d, lo, hi):
+    """Distance along unit ray d from o to an axis-aligned rectangle [lo, hi], or inf (slab method)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1, t2 = (lo - o) / d, (hi - o) / d
+    tmin = np.nanmax(np.minimum(t1, t2))
+    tmax = np.nanmin(np.maximum(t1, t2))
+    return tmin if tmax >= tmin >= 0 else math.inf
+
+
+@pytest.mark.parametrize("yaw", [0.0, math.pi / 2])
+def test_lidar_reads_known_distances_and_one_when_nothing_in_range(yaw):
+    cfg = dataclasses.replace(EMPTY, action_set="body9")  # body9: the rays turn with the body
+    env = SAREnv(cfg)
+    try:
+        obs, info = env.reset(options={"world": scene(POST, BLOCK), "start": (0.0, 0.0), "goal": (-5.0, 0.0),
+                                       "start_yaw": yaw})
+        rays = obs[:cfg.n_rays] * cfg.lidar_range_m
+        o = np.zeros(2)
+        expected = []
+        for k in range(cfg.n_rays):
+            a = yaw + 2 * math.pi * k / cfg.n_rays
+            d = np.array([math.cos(a), math.sin(a)])
+            t = min(ray_circle(o, d, np.array(POST.position[:2]), POST.radius),
+                    ray_rect(o, d, np.array([-0.5, -2.0]), np.array([0.5, -1.0])))
+            expected.append(min(t, cfg.lidar_range_m))
+        expected = np.array(expected)
+        np.testing.assert_allclose(rays, expected, atol=0.01)
+        np.testing.assert_allclose(info["lidar"], expected, atol=0.01)
+        # The ray pointing at each obstacle in the world frame reads its distance.
+        spacing = 2 * math.pi / cfg.n_rays
+        east, south = round(-yaw / spacing) % cfg.n_rays, round((-math.pi / 2 - yaw) / spacing) % cfg.n_rays
+        assert rays[east] == pytest.approx(1.3, abs=0.01)
+        assert rays[south] == pytest.approx(1.0, abs=0.01)
+        free = expected >= cfg.lidar_range_m
+        assert free.sum() >= 25  # most rays see nothing
+        np.testing.assert_allclose(obs[:cfg.n_rays][free], 1.0, atol=1e-6)
+        np.testing.assert_allclose(env.lidar_angles[east] % (2 * math.pi), 0.0, atol=1e-9)
+    finally:
+        env.close()
+
+
+# --- episode ends --------------------------------------------------------------------------------
+
+
+@pytest.fixture()
+def post_env():
+    env = gym.make(ENV_ID, config=EMPTY)
+    yield env
+    env.close()
+
+
+def assert_last_step_only(steps, reason, terminated):
+    for _, _, te, tr, info in steps[:-1]:
+        assert not te and not tr and "termination_reason" not in info
+    _, _, te, tr, info = steps[-1]
+    assert (te, tr) == (terminated, not terminated)
+    assert info["termination_reason"] == reason
+
+
+def test_collision_terminates(post_env):
+    post_env.reset(options={"world": scene(POST), "start": (0.0, 0.0), "goal": (-5.0, 0.0)})
+    steps = run(post_env, [PX] * 10)
+    assert len(steps) == 4  # touches the post (surface at 1.3 m) when the centre passes 1.0 m
+    assert_last_step_only(steps, "collision", terminated=True)
+    assert steps[-1][4]["reward_terms"]["collision"] == EMPTY.collision_penalty < 0
+    assert steps[-1][1] < 0
+
+
+def test_success_terminates(post_env):
+    post_env.reset(options={"world": scene(), "start": (0.0, 0.0), "goal": (1.5, 0.0)})
+    steps = run(post_env, [PX] * 10)
+    assert len(steps) == 4
+    assert_last_step_only(steps, "success", terminated=True)
+    assert steps[-1][4]["distance"] < EMPTY.goal_radius_m
+    assert steps[-1][4]["reward_terms"]["success"] == EMPTY.success_reward > 0
+
+
+@pytest.mark.parametrize("start, action", [((49.0, 0.0), PX), ((-49.0, 0.0), MX), ((0.0, 49.0), PY),
+                                           ((0.0, -49.0), MY)])
+def test_leaving_the_arena_terminates(post_env, start, action):
+    post_env.reset(options={"world": scene(), "start": start, "goal": (0.0, 0.0)})
+    steps = run(post_env, [action] * 10)
+    assert len(steps) == 3  # the sphere reaches the wall's plane when its centre passes 49.7 m
+    assert_last_step_only(steps, "out_of_bounds", terminated=True)
+    assert steps[-1][4]["reward_terms"]["collision"] < 0
+
+
+def test_timeout_truncates_at_the_registered_limit(post_env):
+    limit = gym.spec(ENV_ID).max_episode_steps
+    post_env.reset(options={"world": scene(), "start": (0.0, 0.0), "goal": (8.0, 0.0)})
+    steps = run(post_env, [HOVER] * (limit + 5))
+    assert len(steps) == limit
+    assert_last_step_only(steps, "timeout", terminated=False)
+    with pytest.raises(RuntimeError):
+        post_env.unwrapped.step(HOVER)
+
+
+def test_timeout_of_a_bare_env_follows_the_config():
+    env = SAREnv(dataclasses.replace(EMPTY, max_episode_steps=7))
+    try:
+        env.reset(seed=1)
+        steps = run(env, [HOVER] * 20)
+        assert len(steps) == 7
+        assert_last_step_only(steps, "timeout", terminated=False)
+    finally:
+        env.close()
+
+
+# --- rewards -------------------------------------------------------------------------------------
+
+
+def test_reward_terms_add_up_and_each_fires_somewhere(post_env):
+    env = post_env
+    fired = {}
+    seen = []
+
+    def record(steps):
+        for _, reward, _, _, info in steps:
+            terms = info["reward_terms"]
+            assert set(terms) == {"progress", "proximity", "collision", "success"}
+            assert reward == pytest.approx(sum(terms.values()), abs=1e-12)
+            for k, v in terms.items():
+                fired[k] = fired.get(k, False) or v != 0
+            seen.append(terms)
+        return steps
+
+    # Straight at the goal in open space: every step gains one step length of progress, nothing else.
+    env.reset(options={"world": scene(POST), "start": (0.0, 5.0), "goal": (6.0, 5.0)})
+    open_flight = record(run(env, [PX] * 5))
+    for _, reward, _, _, info in open_flight:
+        assert info["reward_terms"]["progress"] == pytest.approx(EMPTY.step_length_m)
+        assert info["reward_terms"]["proximity"] == 0
+        assert reward > 0
+    assert not fired["proximity"] and not fired["collision"] and not fired["success"]
+    # Flying away loses progress.
+    assert record(run(env, [MX]))[0][4]["reward_terms"]["progress"] == pytest.approx(-EMPTY.step_length_m)
+
+    # Into the post: proximity grows as it nears, then the collision penalty.
+    env.reset(options={"world": scene(POST), "start": (0.0, 0.0), "goal": (-5.0, 0.0)})
+    steps = record(run(env, [PX] * 10))
+    prox = [info["reward_terms"]["proximity"] for *_, info in steps]
+    assert prox[0] == 0 and prox[1] < 0 and prox[2] < prox[1]  # lidar 1.3-0.3 m: inside the 1 m threshold
+    assert all(-EMPTY.proximity_penalty <= v <= 0 for v in prox)
+
+    env.reset(options={"world": scene(POST), "start": (0.0, 0.0), "goal": (0.0, 1.2)})
+    record(run(env, [PY] * 10))
+    assert all(fired.values()), fired
+
+
+def test_set_goal_restarts_progress(post_env):
+    env = post_env.unwrapped
+    env.reset(options={"world": scene(), "start": (0.0, 0.0), "goal": (5.0, 0.0)})
+    obs = env.set_goal((0.0, -8.0))
+    assert obs[-2] == pytest.approx(0.8) and obs[-1] == pytest.approx(-0.5)
+    *_, info = env.step(HOVER)
+    assert info["reward_terms"]["progress"] == 0 and np.allclose(info["goal"], (0.0, -8.0, EMPTY.altitude_m))
+
+
+# --- bad input -----------------------------------------------------------------------------------
+
+
+def test_bad_actions_goals_and_starts_raise_with_the_value():
+    env = SAREnv(EMPTY)
+    try:
+        env.reset(options={"world": scene(POST), "start": (0.0, 0.0), "goal": (-4.0, 0.0)})
+        for bad in (7, -1, 2.5):
+            with pytest.raises(ValueError, match=str(bad)):
+                env.step(bad)
+        env.step(np.int64(PX))  # numpy integers are fine
+        with pytest.raises(ValueError, match="60"):
+            env.reset(options={"goal": (60.0, 0.0)})
+        with pytest.raises(ValueError, match="-70"):
+            env.set_goal((0.0, -70.0))
+        with pytest.raises(ValueError, match="altitude 5"):
+            env.reset(options={"goal": (1.0, 1.0, 5.0)})
+        with pytest.raises(ValueError, match="1.45"):
+            env.reset(options={"start": (1.45, 0.0), "goal": (-4.0, 0.0)})  # inside the post
+        with pytest.raises(ValueError, match="1.1"):
+            env.reset(options={"start": (1.1, 0.0), "goal": (-4.0, 0.0)})  # touching it
+        with pytest.raises(ValueError, match="1.5"):
+            env.reset(options={"victims": [(1.5, 0.1)]})
+        with pytest.raises(ValueError, match="velocity"):
+            env.reset(options={"velocity": 3})
+    finally:
+        env.close()
+
+
+@pytest.mark.parametrize("field, value, shown", [
+    ("obstacle_density", -0.5, "-0.5"),
+    ("proximity_threshold_m", 0.25, "0.25"),  # below the drone's radius: could never fire
+    ("speed_mps", 20.0, "2.000"),             # 2 m a step jumps the 1 m goal
+    ("n_rays", 0, "0"),
+    ("arena_every", 0, "0"),
+    ("collision_penalty", 5.0, "5.0"),
+])
+def test_bad_config_values_raise(field, value, shown):
+    with pytest.raises(ValueError, match=f"{field}|{shown}") as exc:
+        EnvConfig(**{field: value})
+    assert shown in str(exc.value)
+
+
+# --- arenas --------------------------------------------------------------------------------------
+
+
+def test_arena_schedule(monkeypatch):
+    env = SAREnv(dataclasses.replace(SPARSE, arena_every=2))
+    builds = []
+    build = env.sim.build
+    monkeypatch.setattr(env.sim, "build", lambda world: (builds.append(world), build(world)))
+    try:
+        env.reset(seed=3)
+        first = env.world
+        assert env.arena_seed == 3 and len(builds) == 1
+        env.reset()
+        assert env.world is first and len(builds) == 1  # kept for arena_every episodes
+        env.reset()
+        assert env.world is not first and env.arena_seed != 3 and len(builds) == 2
+        assert env.world.obstacles != first.obstacles
+        env.reset(seed=4)
+        assert env.arena_seed == 4 and len(builds) == 3  # a seed always builds its arena
+        env.reset(seed=3)
+        assert env.world.obstacles == first.obstacles and len(builds) == 4
+        env.reset(options={"arena_seed": 4})
+        assert env.arena_seed == 4 and len(builds) == 5
+    finally:
+        env.close()
+
+
+def test_starts_and_goals_are_free_and_three_to_ten_metres_apart(dense_env):
+    env, cfg = dense_env, dense_env.config
+    for seed in (0, 1):
+        env.reset(seed=seed)
+        for _ in range(60):
+            _, info = env.reset()
+            start, goal = info["position"], info["goal"]
+            assert env.world.clearance(start[:2]) > cfg.drone_radius_m + cfg.spawn_clearance_m
+            assert env.world.clearance(goal[:2]) > cfg.drone_radius_m + cfg.spawn_clearance_m
+            assert cfg.goal_distance_m[0] <= np.linalg.norm(goal - start) <= cfg.goal_distance_m[1]
+            assert start[2] == goal[2] == cfg.altitude_m
+            assert env.sim.drone_contacts() == []  # PyBullet agrees: the drone touches nothing
+    env.reset(seed=0)
+
+
+def test_default_arena_blocks_straight_flights(dense_env):
+    env = dense_env
+    world, r, z = env.world, env.config.drone_radius_m, env.config.altitude_m
+    lines = [((-49.0, c), (49.0, c)) for c in range(-45, 46, 5)] + [((c, -49.0), (c, 49.0)) for c in range(-45, 46, 5)]
+    for a, b in lines:
+        assert not world.segment_clear(a, b, margin=r), (a, b)
+    # The simulator sees the same obstacles: a ray along each line stops before the far wall.
+    hits = p.rayTestBatch([[*a, z] for a, _ in lines], [[*b, z] for _, b in lines], physicsClientId=env.sim.client)
+    assert all(h[0] >= 0 and h[2] < 1.0 for h in hits)
+    assert all(h[0] != env.sim.drone for h in hits)
+    assert len(world.obstacles) > 500
+
+
+# --- vector env ----------------------------------------------------------------------------------
+
+
+def test_vector_env_same_step_autoreset():
+    cfg = dataclasses.replace(SPARSE, max_episode_steps=5)
+    vec = make_vector_env(2, config=cfg)
+    try:
+        assert vec.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+        obs, _ = vec.reset(seed=20)
+        subs = [e.unwrapped for e in vec.envs]
+        assert [s.arena_seed for s in subs] == [20, 21]
+        assert subs[0].world.obstacles != subs[1].world.obstacles
+        prev = obs
+        for t in range(5):
+            obs, rewards, terminated, truncated, info = vec.step(np.zeros(2, dtype=np.int64))
+            if t < 4:
+                assert not (terminated | truncated).any() and "final_obs" not in info
+                np.testing.assert_array_equal(obs, prev)  # hovering changes nothing
+        assert truncated.all() and not terminated.any()
+        assert info["_final_obs"].all()
+        for i in range(2):
+            np.testing.assert_array_equal(info["final_obs"][i], prev[i])  # the episode's real last obs
+            assert info["final_info"]["termination_reason"][i] == "timeout"
+            assert not np.array_equal(obs[i], prev[i])  # the returned obs is a reset one ...
+            assert subs[i]._steps == 0                  # ... from a fresh episode
+            assert vec.observation_space.contains(obs)
+        obs, *_ = vec.step(np.zeros(2, dtype=np.int64))
+        assert [s._steps for s in subs] == [1, 1]  # SAME_STEP: the next step is a real transition
+    finally:
+        vec.close()
+
+
+def test_async_vector_env_matches_sync():
+    cfg = dataclasses.replace(SPARSE, max_episode_steps=4)
+    actions = np.random.default_rng(5).integers(0, 7, size=(9, 2))
+    results = []
+    for mode in ("sync", "async"):
+        vec = make_vector_env(2, config=cfg, mode=mode)
+        try:
+            out = [vec.reset(seed=30)[0]]
+            for a in actions:
+                obs, rew, te, tr, _ = vec.step(a)
+                out += [obs, rew, te, tr]
+            results.append(out)
+        finally:
+            vec.close()
+    assert same(results[0], results[1])
+
+
+# --- body9 ---------------------------------------------------------------------------------------
+
+
+def test_body9_yaw_turns_and_forward_follows_the_heading():
+    cfg = dataclasses.replace(EMPTY, action_set="body9")
+    env = SAREnv(cfg)
+    try:
+        assert env.action_space.n == 9
+        obs, info = env.reset(options={"world": scene(), "start": (0.0, 0.0), "goal": (5.0, 0.0)})
+        assert obs[-1] == pytest.approx(0.0)
+        turn = cfg.yaw_rate_dps * cfg.dt  # degrees per yaw action
+        n_turns = round(90 / turn)
+        for _ in range(n_turns):
+            obs, _, _, _, info = env.step(BODY9_ACTIONS.index("yaw+"))
+        np.testing.assert_allclose(info["position"], (0.0, 0.0, cfg.altitude_m))  # turning does not move
+        yaw = math.radians(n_turns * turn)
+        np.testing.assert_allclose(info["orientation"], (0, 0, math.sin(yaw / 2), math.cos(yaw / 2)), atol=1e-9)
+        assert obs[-1] == pytest.approx(-yaw / math.pi)  # the goal (east) is now to the right
+        _, _, _, _, info = env.step(BODY9_ACTIONS.index("forward"))
+        step = cfg.step_length_m
+        np.testing.assert_allclose(info["position"], (step * math.cos(yaw), step * math.sin(yaw), cfg.altitude_m),
+                                   atol=1e-9)
+        _, _, _, _, info = env.step(BODY9_ACTIONS.index("right"))  # right of north is east
+        np.testing.assert_allclose(info["position"][:2], (step * math.cos(yaw) + step * math.sin(yaw),
+                                                          step * math.sin(yaw) - step * math.cos(yaw)), atol=1e-9)
+        for _ in range(n_turns):
+            env.step(BODY9_ACTIONS.index("yaw-"))
+        before = env.position
+        _, _, _, _, info = env.step(BODY9_ACTIONS.index("forward"))
+        np.testing.assert_allclose(info["position"] - before, (step, 0.0, 0.0), atol=1e-9)
+        assert env.camera_yaw == pytest.approx(0.0, abs=1e-9)
+    finally:
+        env.close()
+
+
+# --- camera --------------------------------------------------------------------------------------
+
+
+def test_camera_frame_is_a_plausible_image(dense_env):
+    env = dense_env
+    env.reset(seed=0)
+    rgb = env.camera_frame().rgb
+    assert rgb.shape == (240, 320, 3) and rgb.dtype == np.uint8
+    assert rgb.reshape(-1, 3).std(axis=0).min() > 20  # not a blank frame
+    assert len(np.unique(rgb.reshape(-1, 3), axis=0)) > 30  # flat-shaded, but many objects
+    assert not magenta(rgb).any()  # no victim placed, nothing magenta
+
+
+def test_victim_in_front_shows_magenta():
+    env = SAREnv(EMPTY)
+    try:
+        env.reset(options={"world": scene(), "start": (0.0, 0.0), "goal": (0.0, 5.0)})
+        assert not magenta(env.camera_frame().rgb).any()
+        env.reset(options={"world": scene(), "start": (0.0, 0.0), "goal": (0.0, 5.0), "victims": [(4.0, 0.5)]})
+        frame = env.camera_frame()
+        mask = magenta(frame.rgb)
+        assert mask.sum() > 500
+        cols = np.flatnonzero(mask.any(axis=0))
+        assert cols.mean() < 160  # the victim stands a little left (+y) of the camera's axis (+x)
+        rgb = frame.rgb.astype(int)
+        assert (rgb[0] > 200).all() and (rgb[-1, :, 1] > rgb[-1, :, 0]).all()  # sky above, grass below
+        env.reset(options={"goal": (0.0, 5.0)})  # a reset without victims removes them
+        assert not magenta(env.camera_frame().rgb).any()
+    finally:
+        env.close()
+
+
+def test_render_rgb_array_returns_the_camera_frame():
+    env = gym.make(ENV_ID, config=EMPTY, render_mode="rgb_array")
+    try:
+        env.reset(options={"world": scene(POST), "start": (0.0, 0.0), "goal": (3.0, 0.0), "victims": [(4.0, 1.0)]})
+        env_render_passive_checker(env)
+        img = env.render()
+        assert img.shape == (240, 320, 3) and img.dtype == np.uint8
+        np.testing.assert_array_equal(img, env.unwrapped.camera_frame().rgb)
+        assert magenta(img).any()
+    finally:
+        env.close()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="the display check is Linux's")
+def test_human_mode_without_a_display_raises(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    with pytest.raises(RuntimeError, match="display"):
+        SAREnv(render_mode="human")
+    with pytest.raises(ValueError, match="rgb"):
+        SAREnv(render_mode="rgb")

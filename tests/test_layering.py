@@ -1,0 +1,183 @@
+"""The layering rule of DESIGN.md, read from the source (ast) and checked at import time.
+
+env imports nothing from dqn, llm or mission; llm knows nothing of PyBullet, torch or the env; dqn sees
+spaces and arrays, never the env. The trainer (``rl_sar/dqn/trainer.py``) is where the DQN meets the env
+(DESIGN.md's data flow), so it alone may import the env's public factory ``rl_sar.env.vector``.
+"""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+PACKAGE_ROOT = Path(__file__).resolve().parents[1] / "rl_sar"
+TRAINER_MAY_IMPORT = "rl_sar.env.vector"
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE_ROOT.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def imports_in_source(source: str, module: str, is_package: bool = False) -> set[str]:
+    """Absolute names of every module ``source`` imports, anywhere in it (functions included).
+
+    ``from a import b`` yields ``a`` and ``a.b`` (b may be a submodule); relative imports are resolved
+    against ``module``; ``importlib.import_module("x")`` and ``__import__("x")`` with a literal count too.
+    """
+    package = module if is_package else module.rpartition(".")[0]
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")[: len(package.split(".")) - (node.level - 1)]
+                base = ".".join(base + ([node.module] if node.module else []))
+            else:
+                base = node.module
+            names.add(base)
+            names.update(f"{base}.{alias.name}" for alias in node.names if alias.name != "*")
+        elif isinstance(node, ast.Call) and node.args and isinstance(node.args[0], ast.Constant) \
+                and isinstance(node.args[0].value, str):
+            f = node.func
+            if (isinstance(f, ast.Attribute) and f.attr == "import_module") or \
+                    (isinstance(f, ast.Name) and f.id in ("import_module", "__import__")):
+                names.add(node.args[0].value)
+    return names
+
+
+def module_file(name: str) -> Path | None:
+    """The file of an ``rl_sar`` module, or None for other packages and names that are not modules."""
+    if name != "rl_sar" and not name.startswith("rl_sar."):
+        return None
+    if name == "rl_sar":
+        return PACKAGE_ROOT / "__init__.py"
+    rel = Path(*name.split(".")[1:])
+    for candidate in (PACKAGE_ROOT / rel / "__init__.py", PACKAGE_ROOT / rel.with_suffix(".py")):
+        if candidate.is_file():
+            return candidate
+    return None
+
+
+def direct_imports(path: Path) -> set[str]:
+    return imports_in_source(path.read_text(), module_name(path), path.name == "__init__.py")
+
+
+def reachable(path: Path) -> dict[str, str]:
+    """Every module importing ``path`` reaches, through rl_sar modules and their parent packages,
+    each with the rl_sar module that imports it."""
+    found: dict[str, str] = {}
+    todo = [path]
+    seen: set[Path] = set()
+    while todo:
+        here = todo.pop()
+        if here in seen:
+            continue
+        seen.add(here)
+        for name in direct_imports(here):
+            found.setdefault(name, module_name(here))
+            parts = name.split(".")
+            for i in range(1, len(parts) + 1):  # importing a.b.c runs a/__init__ and a/b/__init__ first
+                f = module_file(".".join(parts[:i]))
+                if f is not None:
+                    todo.append(f)
+    return found
+
+
+def reaches(name: str, prefix: str) -> bool:
+    return name == prefix or name.startswith(prefix + ".")
+
+
+def modules_under(sub: str) -> list[Path]:
+    return sorted((PACKAGE_ROOT / sub).rglob("*.py"))
+
+
+def violations(files, forbidden, transitive=True, allowed: str | None = None):
+    """Imports of ``files`` that reach a ``forbidden`` prefix, except the module ``allowed`` and its names."""
+    out = []
+    for path in files:
+        names = reachable(path) if transitive else {n: module_name(path) for n in direct_imports(path)}
+        for name, importer in sorted(names.items()):
+            if allowed is not None and (reaches(name, allowed) or allowed.startswith(name + ".")):
+                continue  # "from rl_sar.env import vector" names rl_sar.env too
+            if any(reaches(name, f) for f in forbidden):
+                out.append(f"{path.relative_to(PACKAGE_ROOT.parent)} reaches {name} (imported by {importer})")
+    return out
+
+
+# --- the rules -----------------------------------------------------------------------------------
+
+
+def test_env_never_reaches_dqn_llm_or_mission():
+    files = modules_under("env")
+    assert len(files) >= 6, files
+    assert violations(files, ["rl_sar.dqn", "rl_sar.llm", "rl_sar.mission"]) == []
+
+
+def test_llm_never_reaches_pybullet_torch_or_the_env():
+    files = modules_under("llm")
+    assert len(files) >= 3, files
+    assert violations(files, ["pybullet", "pybullet_data", "torch", "rl_sar.env"]) == []
+
+
+def test_dqn_never_reaches_the_env_except_the_trainer_through_its_factory():
+    files = modules_under("dqn")
+    assert files, "rl_sar/dqn has no modules"
+    others = [f for f in files if f.name != "trainer.py"]
+    assert violations(others, ["rl_sar.env"]) == []
+    trainer = [f for f in files if f.name == "trainer.py"]
+    assert violations(trainer, ["rl_sar.env"], transitive=False, allowed=TRAINER_MAY_IMPORT) == []
+
+
+@pytest.mark.parametrize("module, forbidden", [
+    ("rl_sar.llm", ("pybullet", "torch", "rl_sar.env")),
+    ("rl_sar.env.vector", ("rl_sar.dqn", "rl_sar.llm", "rl_sar.mission")),
+])
+def test_importing_a_layer_loads_nothing_forbidden(module, forbidden):
+    # The same rule at run time, in a fresh interpreter: catches imports the source scan cannot see.
+    code = textwrap.dedent(f"""
+        import importlib, sys
+        importlib.import_module({module!r})
+        bad = sorted(m for m in sys.modules if any(m == f or m.startswith(f + ".") for f in {forbidden!r}))
+        assert not bad, f"import {module} loaded {{bad}}"
+    """)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+
+
+# --- the checker itself --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("source", [
+    "import rl_sar.dqn.agent",
+    "from rl_sar import dqn",
+    "from rl_sar.llm.client import ChatClient",
+    "from ..llm import navigator",
+    "from .. import mission",
+    "def f():\n    import rl_sar.mission as m",
+    "import importlib\nimportlib.import_module('rl_sar.dqn')",
+])
+def test_checker_sees_forbidden_imports(source):
+    names = imports_in_source(source, "rl_sar.env.sar_env")
+    assert any(reaches(n, f) for n in names for f in ("rl_sar.dqn", "rl_sar.llm", "rl_sar.mission")), names
+
+
+def test_checker_leaves_allowed_imports_alone():
+    names = imports_in_source("import numpy\nfrom . import world\nfrom rl_sar.config import EnvConfig\n"
+                              "from rl_sar.dqnx import y", "rl_sar.env.sar_env")
+    assert "rl_sar.env.world" in names and "rl_sar.config" in names
+    assert not any(reaches(n, f) for n in names for f in ("rl_sar.dqn", "rl_sar.llm", "rl_sar.mission"))
+
+
+def test_checker_follows_imports_through_other_modules():
+    # vector imports no pybullet itself: it is reached through sar_env, sim and sensors.
+    found = reachable(PACKAGE_ROOT / "env" / "vector.py")
+    assert "pybullet" not in direct_imports(PACKAGE_ROOT / "env" / "vector.py")
+    assert "rl_sar.env.sar_env" in found and "pybullet" in found
+    assert "gymnasium.envs.registration" in found  # from rl_sar/__init__.py, a parent package
