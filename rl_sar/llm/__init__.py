@@ -1,0 +1,28 @@
+"""The LLM layer: the mission planner of paper sections 5 and 6.3.
+
+``Navigator`` turns a story into validated waypoint segments and stuck decisions, talking to
+a ``Backend``: ``HTTPBackend`` (any OpenAI-compatible endpoint, through ``ChatClient``),
+``OfflinePlanner`` (no network) or ``ReplayBackend`` (a recorded ``llm_calls.jsonl``).
+Nothing here imports the simulator or the DQN.
+"""
+
+from rl_sar.llm.backend import Backend, HTTPBackend, LLMReply, LLMRequest
+from rl_sar.llm.client import (AttemptRecord, ChatClient, ChatResult, LLMConnectionError, LLMError,
+                               LLMHTTPError, LLMResponseError, LLMTimeoutError)
+from rl_sar.llm.config import LLMConfig, PlannerConfig
+from rl_sar.llm.directions import DIRECTIONS, DirectionParse, boundary_target, parse_direction
+from rl_sar.llm.navigator import MissionPlan, Navigator, NavigatorStats
+from rl_sar.llm.offline import OfflinePlanner
+from rl_sar.llm.recorder import CallLog, read_calls
+from rl_sar.llm.replay import CassetteMismatch, ReplayBackend
+from rl_sar.llm.validation import (RuleCounts, StuckVerdict, WaypointVerdict, validate_stuck,
+                                   validate_waypoints)
+
+__all__ = [
+    "AttemptRecord", "Backend", "CallLog", "CassetteMismatch", "ChatClient", "ChatResult", "DIRECTIONS",
+    "DirectionParse", "HTTPBackend", "LLMConfig", "LLMConnectionError", "LLMError", "LLMHTTPError",
+    "LLMReply", "LLMRequest", "LLMResponseError", "LLMTimeoutError", "MissionPlan", "Navigator",
+    "NavigatorStats", "OfflinePlanner", "PlannerConfig", "ReplayBackend", "RuleCounts", "StuckVerdict",
+    "WaypointVerdict", "boundary_target", "parse_direction", "read_calls", "validate_stuck",
+    "validate_waypoints",
+]

@@ -16,15 +16,17 @@ a misbehaving proxy echoes the request headers.
 from __future__ import annotations
 
 import email.utils
-import json
+import functools
 import logging
 import math
 import os
+import ssl
 import time
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from typing import Any, Callable, Mapping, Optional, Protocol, Sequence
 
+import certifi
 import httpx
 
 from rl_sar.llm.config import LLMConfig
@@ -163,7 +165,7 @@ class ChatClient:
                            config.api_key_env or "(none)", config.base_url)
         timeout = httpx.Timeout(connect=config.connect_timeout_s, read=config.read_timeout_s,
                                 write=config.read_timeout_s, pool=config.connect_timeout_s)
-        self._http = httpx.Client(timeout=timeout, transport=transport)
+        self._http = httpx.Client(timeout=timeout, transport=transport, verify=_tls_context())
 
     def __repr__(self) -> str:
         return (f"ChatClient(url={self.config.chat_url!r}, model={self.config.model!r}, "
@@ -300,6 +302,12 @@ class ChatClient:
     def _snippet(self, text: str) -> str:
         text = self._redact(text)
         return text if len(text) <= _SNIPPET_CHARS else text[:_SNIPPET_CHARS] + "..."
+
+
+@functools.lru_cache(maxsize=1)
+def _tls_context() -> ssl.SSLContext:
+    # httpx builds a fresh context, loading certifi's bundle, per client (~0.2 s); one is enough.
+    return ssl.create_default_context(cafile=certifi.where())
 
 
 def _is_local(url: str) -> bool:

@@ -4,7 +4,7 @@ Paper section 3: "All LLM requests and responses ... are all recorded by the sys
 deployment." Each line holds the episode, the call's index in the file, what was asked (the
 messages, response_format and temperature that were sent, never headers, so never the key), what
 came back, how long it took, every HTTP attempt, the validator's verdict and whether the
-navigator fell back to the offline plan after it. ``rl_sar.llm.replay.ReplayBackend`` reads the
+navigator fell back to the offline plan after it (with the plan it flew instead). ``rl_sar.llm.replay.ReplayBackend`` reads the
 same lines back.
 """
 
@@ -49,7 +49,8 @@ class CallLog:
 
     def record(self, *, kind: str, backend: str, model: str, request: dict[str, Any],
                response: Optional[str], latency_s: float, attempts: Sequence[AttemptRecord],
-               verdict: Optional[dict[str, Any]], fallback: bool, error: Optional[dict[str, str]] = None,
+               verdict: Optional[dict[str, Any]], fallback: bool, error: Optional[dict[str, Any]] = None,
+               fallback_response: Optional[str] = None,
                context: Optional[dict[str, Any]] = None) -> dict[str, Any]:
         """Append one call and return the line written (as a dict)."""
         line = {
@@ -66,6 +67,7 @@ class CallLog:
             "attempts": [a.to_dict() for a in attempts],
             "verdict": verdict,
             "fallback": fallback,
+            "fallback_response": fallback_response,
             "context": context,
         }
         with open(self.path, "a", encoding="utf-8") as f:

@@ -1,0 +1,386 @@
+"""The Navigator: story -> direction -> boundary target -> validated waypoint segments (paper 3, 5.2, 6.3).
+
+Paper 6.3: the Navigator "extracts a dominant direction, computes a boundary target within
++-50 m, and asks the LLM for a sequence of waypoints along that direction, under strict JSON and
+geometric constraints; all waypoints are validated before being passed to the RL controller".
+When the drone is stuck, "a compact context (pose, target, LiDAR summary) is sent to the LLM to
+decide whether to continue, skip the waypoint, or abort."
+
+The mission line. The search sweeps the line from the start along the story's direction to the
+boundary target. Each segment continues along that line from the drone's progress on it, so
+that drift around obstacles does not bend the sweep, and the last segment ends exactly at the
+boundary target. Should the drone be so far off the line that even the ideal first hop would
+break the direction or spacing rule (after a skipped waypoint, say), the line is re-anchored
+through the drone, parallel to the old one, with a new boundary target; the validator's rules
+are never loosened to fit.
+
+Failures (paper 5.2, "Fallback Strategies"). An invalid reply is asked again with the same
+prompt, up to ``invalid_retries`` calls; then the offline planner's answer is flown instead.
+A transport failure (server down, timeout, 401) falls back at once: the client has already
+retried what can be retried. A stuck decision that fails becomes ``skip``. The mission never
+crashes on an LLM failure; only ``CassetteMismatch`` (a replay that diverged) propagates. The
+fallback passes the same validator, and every waypoint is checked once more on its way out.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Any, Callable, Optional, Sequence
+
+import numpy as np
+
+from rl_sar.llm import prompts
+from rl_sar.llm.backend import Backend, LLMReply, LLMRequest
+from rl_sar.llm.client import LLMError, LLMHTTPError
+from rl_sar.llm.config import PlannerConfig
+from rl_sar.llm.directions import DirectionParse, Mention, boundary_target, parse_direction
+from rl_sar.llm.offline import OfflinePlanner, hop_distances
+from rl_sar.llm.recorder import CallLog
+from rl_sar.llm.replay import CassetteMismatch
+from rl_sar.llm.validation import (WAYPOINT_RULES, StuckVerdict, WaypointVerdict, geometry_violations,
+                                   response_format, validate_stuck, validate_waypoints)
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class MissionPlan:
+    """What the navigator read from the story at the mission's start."""
+
+    story: str
+    """The mission text."""
+    direction: str
+    """Canonical direction name (north, northeast, ...)."""
+    vector: np.ndarray = field(repr=False)
+    """Unit vector (3,) of the direction, world frame (+X east, +Y north)."""
+    direction_found: bool
+    """False when the story named no direction and north was assumed (paper 5.2)."""
+    boundary_target: np.ndarray
+    """Where the line from the start along the direction meets the +-bounds_m square (3,), m."""
+    start: np.ndarray
+    """The drone's position at the start (3,), m."""
+    mentions: tuple[Mention, ...] = ()
+    """Every direction phrase found in the story."""
+
+
+@dataclass
+class NavigatorStats:
+    """LLM usage over the navigator's life (all missions), for metrics.json."""
+
+    llm_calls: int = 0
+    """Backend calls made (each retry of a prompt is a call)."""
+    latencies_s: list[float] = field(default_factory=list)
+    """Latency of each call, HTTP retries included, s."""
+    outputs: int = 0
+    """Replies received and validated."""
+    hallucinations: int = 0
+    """Replies that broke at least one rule, counted before any repair."""
+    by_rule: dict[str, int] = field(default_factory=lambda: {rule: 0 for rule in WAYPOINT_RULES})
+    """Rule -> replies that broke it."""
+    fallbacks: int = 0
+    """Times the offline plan (or skip) replaced the LLM's answer."""
+    transport_errors: int = 0
+    """Calls that got no reply (timeouts, connection errors, HTTP errors)."""
+    invalid_waypoints_executed: int = 0
+    """Waypoints released that break a rule; must stay 0 (a release that would is an AssertionError)."""
+
+    def count(self, verdict: WaypointVerdict | StuckVerdict) -> None:
+        self.outputs += 1
+        self.hallucinations += int(verdict.hallucination)
+        for rule in verdict.rules:
+            self.by_rule[rule] = self.by_rule.get(rule, 0) + 1
+
+    @property
+    def hallucination_rate(self) -> float:
+        """Hallucinations / outputs (0 with no outputs)."""
+        return self.hallucinations / self.outputs if self.outputs else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "llm_calls": self.llm_calls,
+            "latencies_s": list(self.latencies_s),
+            "outputs": self.outputs,
+            "hallucinations": self.hallucinations,
+            "hallucination_rate": self.hallucination_rate,
+            "hallucinations_by_rule": dict(self.by_rule),
+            "fallbacks": self.fallbacks,
+            "transport_errors": self.transport_errors,
+            "invalid_waypoints_executed": self.invalid_waypoints_executed,
+        }
+
+
+@dataclass(frozen=True)
+class _Segment:
+    """The geometry of the next segment, from which the prompt and the ideal answer are built."""
+
+    line_point: np.ndarray
+    distances: list[float]
+    end: np.ndarray
+    remaining_m: float
+
+
+class Navigator:
+    """The LLM mission planner the mission controller talks to.
+
+    ``backend`` answers the prompts (HTTPBackend, OfflinePlanner, ReplayBackend); ``log`` records
+    every call to llm_calls.jsonl. ``rng`` is accepted for the mission controller's uniform
+    interface; nothing here is random (the fallback is deterministic, so a replay is exact), so
+    it is kept but never drawn from. Stats accumulate over missions; ``start`` begins a new one.
+    """
+
+    def __init__(self, backend: Backend, planner_config: PlannerConfig = PlannerConfig(), *,
+                 log: Optional[CallLog] = None, rng: Optional[np.random.Generator] = None,
+                 fallback: Optional[Backend] = None) -> None:
+        self.backend = backend
+        self.config = planner_config
+        self.log = log
+        self.rng = rng
+        self.fallback = fallback if fallback is not None else OfflinePlanner()
+        self.stats = NavigatorStats()
+        self.plan: Optional[MissionPlan] = None
+        self._origin = np.zeros(3)
+        self._target = np.zeros(3)
+        self._length = 0.0
+        self._segments = 0
+
+    def __repr__(self) -> str:
+        direction = self.plan.direction if self.plan else None
+        return f"Navigator(backend={self.backend!r}, direction={direction!r}, segments={self._segments})"
+
+    # -- mission start ----------------------------------------------------------------------
+
+    def start(self, story: str, start_pos: Sequence[float]) -> MissionPlan:
+        """Read the story's direction and fix the boundary target (paper 6.3); no LLM call."""
+        parse: DirectionParse = parse_direction(story)
+        start = _point(start_pos, "start_pos")
+        target = boundary_target(start, parse.vector, self.config.bounds_m, self.config.altitude_m)
+        self.plan = MissionPlan(story=story, direction=parse.direction, vector=parse.vector,
+                                direction_found=parse.found, boundary_target=target, start=start,
+                                mentions=parse.mentions)
+        self._anchor(start)
+        self._segments = 0
+        logger.info("mission: direction %s (found=%s), boundary target %s, %.1f m away",
+                    parse.direction, parse.found, prompts.fmt_point(target, 2), self._length)
+        return self.plan
+
+    @property
+    def boundary_target(self) -> np.ndarray:
+        """The current boundary target (the plan's, unless the line was re-anchored)."""
+        return self._target.copy()
+
+    def _anchor(self, point: np.ndarray) -> None:
+        xy = np.clip(point[:2], -self.config.bounds_m, self.config.bounds_m)
+        self._origin = np.array([xy[0], xy[1], self.config.altitude_m])
+        self._target = boundary_target(self._origin, self.plan.vector, self.config.bounds_m,
+                                       self.config.altitude_m)
+        self._length = float(np.linalg.norm(self._target[:2] - self._origin[:2]))
+
+    # -- waypoints --------------------------------------------------------------------------
+
+    def next_segment(self, current_pos: Sequence[float]) -> list[np.ndarray]:
+        """The next validated waypoints (each (3,), m) from ``current_pos``; [] once the target is reached."""
+        plan = self._require_plan()
+        p = _point(current_pos, "current_pos")
+        segment = self._plan_segment(p)
+        if segment is not None and geometry_violations(self._ideal(segment), p, plan.vector, self.config):
+            offset = self._offset_from_line(p)
+            self._anchor(p)
+            logger.warning("drone is %.2f m off the mission line: re-anchoring it through %s; "
+                           "new boundary target %s", offset, prompts.fmt_point(p, 2),
+                           prompts.fmt_point(self._target, 2))
+            segment = self._plan_segment(p)
+        if segment is None:
+            logger.info("boundary target %s reached", prompts.fmt_point(self._target, 2))
+            return []
+
+        request = self._waypoint_request(p, segment)
+        n = len(segment.distances)
+
+        def validate(text: str) -> WaypointVerdict:
+            return validate_waypoints(text, current_pos=p, vector=plan.vector, expected_count=n,
+                                      config=self.config)
+
+        verdict = self._ask(request, validate)
+        waypoints = self._release(verdict, p)
+        self._segments += 1
+        logger.info("segment %d: %d waypoints to %s", self._segments, len(waypoints),
+                    prompts.fmt_point(waypoints[-1], 2))
+        return waypoints
+
+    def _plan_segment(self, p: np.ndarray) -> Optional[_Segment]:
+        cfg, v = self.config, self.plan.vector
+        progress = float((p[:2] - self._origin[:2]) @ v[:2])
+        remaining = self._length - progress
+        if remaining < cfg.min_hop_m:
+            return None
+        seg = remaining if cfg.prompt == "waypoints" else min(cfg.segment_length_m, remaining)
+        if remaining - seg < cfg.min_hop_m:
+            seg = remaining  # no stub segment shorter than a hop at the end
+        line_point = self._origin + v * progress
+        line_point[2] = cfg.altitude_m
+        end = self._target.copy() if seg == remaining else line_point + v * seg
+        return _Segment(line_point, hop_distances(seg, cfg.spacing_m, cfg.min_hop_m), end, remaining)
+
+    def _ideal(self, segment: _Segment) -> np.ndarray:
+        return np.array(OfflinePlanner.waypoints(self._context(np.zeros(3), segment)))
+
+    def _offset_from_line(self, p: np.ndarray) -> float:
+        rel = p[:2] - self._origin[:2]
+        v = self.plan.vector[:2]
+        return float(abs(rel[0] * v[1] - rel[1] * v[0]))
+
+    def _context(self, p: np.ndarray, segment: _Segment) -> dict[str, Any]:
+        cfg, v = self.config, self.plan.vector
+        return {
+            "current_pos": _floats(p),
+            "direction": self.plan.direction,
+            "vector": _floats(v),
+            "spacing_m": cfg.spacing_m,
+            "num_wp": len(segment.distances),
+            "segment_dist_m": segment.distances[-1],
+            "line_point": _floats(segment.line_point),
+            "segment_end": _floats(segment.end),
+            "altitude_m": cfg.altitude_m,
+            "bounds_m": cfg.bounds_m,
+            "boundary_target": _floats(self._target),
+        }
+
+    def _waypoint_request(self, p: np.ndarray, segment: _Segment) -> LLMRequest:
+        cfg, plan = self.config, self.plan
+        context = self._context(p, segment)
+        first = self._ideal(segment)[0]
+        common = dict(story=plan.story, current_pos=p, direction=plan.direction, vector=plan.vector,
+                      spacing=cfg.spacing_m, num_wp=len(segment.distances),
+                      segment_dist=segment.distances[-1], first_waypoint=first,
+                      altitude=cfg.altitude_m, bounds=cfg.bounds_m)
+        if cfg.prompt == "segment":
+            text = prompts.segment_prompt(segment_number=self._segments + 1, **common)
+        else:
+            text = prompts.waypoints_prompt(**common)
+        return LLMRequest(kind=cfg.prompt, messages=({"role": "user", "content": text},), context=context,
+                          response_format=response_format(cfg.prompt))
+
+    def _release(self, verdict: WaypointVerdict, p: np.ndarray) -> list[np.ndarray]:
+        """The last gate before the drone: re-check what the validator passed."""
+        waypoints = [np.asarray(w, dtype=float).copy() for w in verdict.waypoints]
+        broken = geometry_violations(np.array(waypoints), p, self.plan.vector, self.config)
+        if not verdict.valid or broken:
+            self.stats.invalid_waypoints_executed += len(waypoints)
+            raise AssertionError(f"refusing to release waypoints that break {sorted(broken)}: {waypoints}")
+        return waypoints
+
+    # -- stuck ------------------------------------------------------------------------------
+
+    def resolve_stuck(self, current_pos: Sequence[float], target: Sequence[float], stuck_steps: int,
+                      close_obstacles: Sequence[tuple[float, float]]) -> str:
+        """Ask what to do when stuck (paper 5.2): continue, skip (the waypoint) or abort.
+
+        ``close_obstacles`` are (distance_m, bearing_deg) LiDAR returns; they are sorted
+        nearest first. A failed decision becomes skip (counted as a fallback).
+        """
+        self._require_plan()
+        p = _point(current_pos, "current_pos")
+        goal = _point(target, "target")
+        if isinstance(stuck_steps, bool) or int(stuck_steps) != stuck_steps or stuck_steps < 0:
+            raise ValueError(f"stuck_steps must be an integer >= 0, got {stuck_steps!r}")
+        obstacles = sorted(((float(d), float(b)) for d, b in close_obstacles), key=lambda o: o[0])
+        text = prompts.stuck_prompt(current_pos=p, target_pos=goal, stuck_steps=int(stuck_steps),
+                                    close_obstacles=obstacles,
+                                    obstacle_range=self.config.stuck_obstacle_range_m)
+        context = {"current_pos": _floats(p), "target": _floats(goal), "stuck_steps": int(stuck_steps),
+                   "close_obstacles": [list(o) for o in obstacles],
+                   "obstacle_range_m": self.config.stuck_obstacle_range_m}
+        request = LLMRequest(kind="stuck", messages=({"role": "user", "content": text},), context=context,
+                             response_format=response_format("stuck"))
+        verdict = self._ask(request, validate_stuck)
+        logger.info("stuck %d steps at %s: %s", stuck_steps, prompts.fmt_point(p, 2), verdict.decision)
+        return verdict.decision
+
+    # -- asking, with retries and the fallback ----------------------------------------------
+
+    def _ask(self, request: LLMRequest, validate: Callable[[str], Any]):
+        """A valid verdict for ``request``: from the backend within the retries, else the fallback's."""
+        tries = self.config.invalid_retries
+        for attempt in range(1, tries + 1):
+            try:
+                reply = self.backend.complete(request)
+            except CassetteMismatch:
+                raise
+            except LLMError as err:
+                self.stats.llm_calls += 1
+                self.stats.latencies_s.append(err.latency_s)
+                self.stats.transport_errors += 1
+                logger.warning("%s call failed (%s): falling back to the offline plan", request.kind, err)
+                fallback_verdict, fallback_text = self._fallback(request, validate)
+                self._record(request, None, err, None, fallback_text)
+                return fallback_verdict
+            self.stats.llm_calls += 1
+            self.stats.latencies_s.append(reply.latency_s)
+            verdict = validate(reply.text)
+            self.stats.count(verdict)
+            if verdict.valid:
+                if verdict.rules:
+                    logger.info("%s reply repaired (%s)", request.kind, ", ".join(verdict.rules))
+                self._record(request, reply, None, verdict, None)
+                return verdict
+            logger.warning("%s reply %d/%d invalid (%s): %.200r", request.kind, attempt, tries,
+                           ", ".join(verdict.rules), reply.text)
+            if attempt < tries:
+                self._record(request, reply, None, verdict, None)
+                continue
+            fallback_verdict, fallback_text = self._fallback(request, validate)
+            self._record(request, reply, None, verdict, fallback_text)
+            return fallback_verdict
+        raise AssertionError("unreachable: the last try returns")
+
+    def _fallback(self, request: LLMRequest, validate: Callable[[str], Any]):
+        self.stats.fallbacks += 1
+        reply = self.fallback.complete(request)
+        verdict = validate(reply.text)
+        if not verdict.valid:
+            raise AssertionError(f"the fallback plan breaks {verdict.rules}: {reply.text}")
+        logger.warning("%s: flying the %s fallback %.200s", request.kind, self.fallback.name, reply.text)
+        return verdict, reply.text
+
+    def _record(self, request: LLMRequest, reply: Optional[LLMReply], error: Optional[LLMError],
+                verdict, fallback_text: Optional[str]) -> None:
+        if self.log is None:
+            return
+        if reply is not None:
+            body = reply.request_body or {}
+            attempts, latency, response = reply.attempts, reply.latency_s, reply.text
+            backend, model = reply.backend, reply.model
+        else:
+            body = error.request_body or {}
+            attempts, latency, response = error.attempts, error.latency_s, None
+            backend, model = self.backend.name, self.backend.model
+        body = {**body, "messages": [dict(m) for m in request.messages]}
+        error_info = None
+        if error is not None:
+            error_info = {"type": type(error).__name__, "message": str(error),
+                          "status": error.status if isinstance(error, LLMHTTPError) else None}
+        verdict_info = None
+        if verdict is not None:
+            verdict_info = {"valid": verdict.valid, "rules": list(verdict.rules), "repaired": verdict.repaired}
+        self.log.record(kind=request.kind, backend=backend, model=model, request=body, response=response,
+                        latency_s=latency, attempts=attempts, verdict=verdict_info,
+                        fallback=fallback_text is not None, error=error_info,
+                        fallback_response=fallback_text, context=request.context)
+
+    def _require_plan(self) -> MissionPlan:
+        if self.plan is None:
+            raise RuntimeError("call Navigator.start(story, start_pos) before asking for waypoints")
+        return self.plan
+
+
+def _point(value: Sequence[float], name: str) -> np.ndarray:
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.shape != (3,) or not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be a finite (x, y, z) position, got {value!r}")
+    return arr.copy()
+
+
+def _floats(v: Sequence[float]) -> list[float]:
+    return [float(x) for x in v]
