@@ -226,3 +226,17 @@ def test_chat_url():
 def test_repr_hides_the_key():
     client = ChatClient(LLMConfig(api_key_env="K"), rng=random.Random(0), environ={"K": FAKE_KEY})
     assert FAKE_KEY not in repr(client) and "api_key=set" in repr(client)
+
+
+def test_rng_is_required_and_checked():
+    with pytest.raises(TypeError, match="None"):
+        ChatClient(LLMConfig(), rng=None)
+
+
+def test_a_body_that_fails_to_decode_is_not_retried():
+    bad_gzip = Reply(200, b"\x00not gzip", {"Content-Encoding": "gzip"})
+    with ScriptedServer([bad_gzip, chat("unused")]) as server:
+        client, _ = make_client(server.base_url)
+        with pytest.raises(LLMResponseError, match="DecodingError"):
+            client.chat(MESSAGES)
+    assert len(server.requests) == 1

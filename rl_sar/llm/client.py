@@ -154,6 +154,8 @@ class ChatClient:
     def __init__(self, config: LLMConfig, *, rng: JitterRNG, sleep: Callable[[float], None] = time.sleep,
                  environ: Optional[Mapping[str, str]] = None,
                  transport: Optional[httpx.BaseTransport] = None) -> None:
+        if not callable(getattr(rng, "random", None)):
+            raise TypeError(f"rng must be an np.random.Generator or random.Random, got {rng!r}")
         self.config = config
         self._rng = rng
         self._sleep = sleep
@@ -250,6 +252,10 @@ class ChatClient:
         except httpx.TransportError as exc:
             raise _AttemptFailed(LLMConnectionError, f"{type(exc).__name__}: {self._redact(str(exc))}",
                                  status=None, retryable=True) from None
+        except httpx.HTTPError as exc:
+            # Not a network failure (a body that fails to decode, say): another try would repeat it.
+            raise _AttemptFailed(LLMResponseError, f"{type(exc).__name__}: {self._redact(str(exc))}",
+                                 status=None, retryable=False) from None
         status = response.status_code
         if status != 200:
             retry_after = parse_retry_after(response.headers.get("Retry-After"))
