@@ -86,6 +86,7 @@ def add_dataclass_args(
             "default": argparse.SUPPRESS,
             "help": f"{docs.get(field.name, '')} (default: {default})",
         }
+        kwargs["metavar"] = field.name.upper()
         origin = typing.get_origin(hint)
         args = typing.get_args(hint)
         if hint is bool:

@@ -33,7 +33,7 @@ class EnvConfig:
     """Small artificial obstacles (crates, posts, barriers, barrels) at density 1, count."""
     clear_centre_radius_m: float = 0.0
     """Radius of an obstacle-free disk around the arena's centre, m (0: none)."""
-    arena_every: int = 25
+    arena_every: int = 100
     """A new arena is built every this many episodes (and on every reset with a seed), episodes."""
     drone_radius_m: float = 0.3
     """Radius of the kinematic sphere, m."""
@@ -75,6 +75,10 @@ class EnvConfig:
     """C < 0: reward on the step that touches an obstacle, reward."""
     success_reward: float = 10.0
     """R_success > 0: reward on the step that reaches the goal, reward."""
+    step_penalty: float = 0.0
+    """Reward added on every step (<= 0): a time cost that makes hovering strictly worse than progress, reward."""
+    terminate_on_goal: bool = True
+    """End the episode when the goal is reached (training); the mission controller turns this off and moves the goal on."""
     max_episode_steps: Optional[int] = None
     """Step limit, steps; None takes the registration's max_episode_steps."""
     camera_width: int = 320
@@ -111,6 +115,8 @@ class EnvConfig:
                              f"{self.drone_radius_m}, or the penalty can never fire")
         if self.collision_penalty >= 0:
             raise ValueError(f"collision_penalty must be < 0, got {self.collision_penalty}")
+        if self.step_penalty > 0:
+            raise ValueError(f"step_penalty must be <= 0, got {self.step_penalty}")
         if self.success_reward <= 0:
             raise ValueError(f"success_reward must be > 0, got {self.success_reward}")
         if self.step_length_m > 2 * self.goal_radius_m:

@@ -218,7 +218,9 @@ class SAREnv(gym.Env):
     def step(self, action):
         if self._done:
             raise RuntimeError("step() called on a finished episode; call reset() first")
-        if not self.action_space.contains(action):
+        # Plain ints skip Discrete.contains, whose dtype checks are slow for a per-step check.
+        if not (type(action) in _INT_TYPES and 0 <= action < self.action_space.n) \
+                and not self.action_space.contains(action):
             raise ValueError(f"action must be an integer in [0, {self.action_space.n}), got {action!r}")
         cfg = self.config
         a = int(action)
@@ -243,7 +245,7 @@ class SAREnv(gym.Env):
         out_of_bounds = max(abs(new[0]), abs(new[1])) >= self._limit_r
         collision = (not out_of_bounds) and bool(self.sim.drone_contacts())
         self._lidar = self.lidar.scan(new, self._yaw)
-        dist = float(np.linalg.norm(self._goal - new))
+        dist = _norm(self._goal - new)
         success = (not collision and not out_of_bounds
                    and _segment_distance(old, new, self._goal) < cfg.goal_radius_m)
 
@@ -254,8 +256,9 @@ class SAREnv(gym.Env):
             "proximity": -cfg.proximity_penalty * min(max(closeness, 0.0), 1.0),
             "collision": cfg.collision_penalty if (collision or out_of_bounds) else 0.0,
             "success": cfg.success_reward if success else 0.0,
+            "step": cfg.step_penalty,
         }
-        reward = terms["progress"] + terms["proximity"] + terms["collision"] + terms["success"]
+        reward = terms["progress"] + terms["proximity"] + terms["collision"] + terms["success"] + terms["step"]
         self._prev_dist = dist
 
         terminated = (success and cfg.terminate_on_goal) or collision or out_of_bounds
@@ -337,7 +340,7 @@ class SAREnv(gym.Env):
 
     def _info(self) -> dict[str, Any]:
         delta = self._goal - self._pos
-        dist = float(np.linalg.norm(delta))
+        dist = _norm(delta)
         return {
             "position": self._pos.copy(),
             "orientation": np.array([0.0, 0.0, math.sin(self._yaw / 2), math.cos(self._yaw / 2)]),
@@ -407,6 +410,14 @@ def _registered_limit(spec) -> int | None:
         return None
 
 
+_INT_TYPES = (int, np.int64)
+
+
+def _norm(v: np.ndarray) -> float:
+    """np.linalg.norm of a 1-D vector, computed the same way (sqrt of v.dot(v)) without its overhead."""
+    return math.sqrt(v.dot(v))
+
+
 def _wrap(angle: float) -> float:
     """Angle wrapped to [-pi, pi)."""
     return (angle + math.pi) % (2 * math.pi) - math.pi
@@ -418,4 +429,4 @@ def _segment_distance(a: np.ndarray, b: np.ndarray, point: np.ndarray) -> float:
     denom = float(ab @ ab)
     t = 0.0 if denom == 0 else min(max(float((point - a) @ ab) / denom, 0.0), 1.0)
     closest = a + t * ab
-    return float(np.linalg.norm(point - closest))
+    return _norm(point - closest)

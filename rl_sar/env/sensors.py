@@ -33,15 +33,22 @@ class Lidar:
         self.start_offset = start_offset
         self.angles = np.arange(n_rays) * (2 * math.pi / n_rays)
         """Ray bearings in the body frame, rad; ray 0 points along the body's +x axis."""
+        self._yaw: float | None = None
+        self._start_offsets = self._end_offsets = np.zeros((n_rays, 3))
 
     def scan(self, position: np.ndarray, yaw: float = 0.0) -> np.ndarray:
         """Distances (n_rays,) from the drone's centre to the first hit, capped at ``max_range``, m."""
-        a = self.angles + yaw
-        dirs = np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], axis=1)
-        starts = position + dirs * self.start_offset
-        ends = position + dirs * self.max_range
+        if yaw != self._yaw:
+            # Ray offsets are kept until the yaw changes (never, with xyz7): the trigonometry and
+            # np.stack cost more than the rest of a scan's Python (bench/env_throughput.py).
+            a = self.angles + yaw
+            dirs = np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], axis=1)
+            self._start_offsets, self._end_offsets = dirs * self.start_offset, dirs * self.max_range
+            self._yaw = yaw
+        starts = position + self._start_offsets
+        ends = position + self._end_offsets
         hits = p.rayTestBatch(starts.tolist(), ends.tolist(), physicsClientId=self.client)
-        fraction = np.fromiter((h[2] for h in hits), dtype=np.float64, count=self.n_rays)
+        fraction = np.array([h[2] for h in hits])
         return self.start_offset + fraction * (self.max_range - self.start_offset)
 
 

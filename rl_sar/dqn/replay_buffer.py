@@ -1,0 +1,91 @@
+"""The replay buffer of paper section 4.5: (s, a, r, s', terminated), preallocated, sampled uniformly.
+
+Contract (as Stable-Baselines3's ReplayBuffer): ``terminated`` is stored, never
+``terminated or truncated``. A time limit is not a terminal state: a
+truncated transition keeps bootstrapping from ``next_obs``.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+import torch
+
+
+class Batch(NamedTuple):
+    obs: torch.Tensor
+    actions: torch.Tensor
+    rewards: torch.Tensor
+    next_obs: torch.Tensor
+    terminated: torch.Tensor
+
+
+class ReplayBuffer:
+    """A ring buffer of ``capacity`` transitions; the newest overwrite the oldest."""
+
+    def __init__(self, capacity: int, obs_dim: int, rng: np.random.Generator) -> None:
+        if capacity <= 0:
+            raise ValueError(f"capacity must be > 0, got {capacity}")
+        self.capacity = int(capacity)
+        self.obs_dim = int(obs_dim)
+        self.rng = rng
+        self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
+        self.actions = np.zeros(capacity, dtype=np.int64)
+        self.rewards = np.zeros(capacity, dtype=np.float32)
+        self.terminated = np.zeros(capacity, dtype=np.float32)
+        self.pos = 0
+        self.size = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, obs, actions, rewards, next_obs, terminated) -> None:
+        """Store a batch of transitions (one per env), each a row of the arguments."""
+        obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim)
+        n = obs.shape[0]
+        idx = (self.pos + np.arange(n)) % self.capacity
+        self.obs[idx] = obs
+        self.next_obs[idx] = np.asarray(next_obs, dtype=np.float32).reshape(n, self.obs_dim)
+        self.actions[idx] = np.asarray(actions).reshape(n)
+        self.rewards[idx] = np.asarray(rewards).reshape(n)
+        self.terminated[idx] = np.asarray(terminated, dtype=np.float32).reshape(n)
+        self.pos = int((self.pos + n) % self.capacity)
+        self.size = int(min(self.size + n, self.capacity))
+
+    def sample(self, batch_size: int) -> Batch:
+        """``batch_size`` transitions drawn uniformly, with replacement, from the filled slots."""
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty replay buffer")
+        idx = self.rng.integers(0, self.size, size=batch_size)
+        return Batch(
+            obs=torch.from_numpy(self.obs[idx]),
+            actions=torch.from_numpy(self.actions[idx]),
+            rewards=torch.from_numpy(self.rewards[idx]),
+            next_obs=torch.from_numpy(self.next_obs[idx]),
+            terminated=torch.from_numpy(self.terminated[idx]),
+        )
+
+    # --- resume ------------------------------------------------------------------------------------
+
+    def state_dict(self) -> dict:
+        """Tensors and ints only, so that ``torch.load(weights_only=True)`` reads it back."""
+        n = self.size
+        return {
+            "capacity": self.capacity, "obs_dim": self.obs_dim, "pos": self.pos, "size": n,
+            "obs": torch.from_numpy(self.obs[:n].copy()),
+            "next_obs": torch.from_numpy(self.next_obs[:n].copy()),
+            "actions": torch.from_numpy(self.actions[:n].copy()),
+            "rewards": torch.from_numpy(self.rewards[:n].copy()),
+            "terminated": torch.from_numpy(self.terminated[:n].copy()),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        if state["capacity"] != self.capacity or state["obs_dim"] != self.obs_dim:
+            raise ValueError(f"replay buffer of capacity {state['capacity']} and obs_dim {state['obs_dim']} "
+                             f"cannot be loaded into one of capacity {self.capacity} and obs_dim {self.obs_dim}")
+        n = int(state["size"])
+        for name in ("obs", "next_obs", "actions", "rewards", "terminated"):
+            getattr(self, name)[:n] = state[name].numpy()
+        self.size, self.pos = n, int(state["pos"])

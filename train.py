@@ -1,0 +1,8 @@
+#!/usr/bin/env python
+"""Train the DQN: ``python train.py --help`` lists every option."""
+import sys
+
+from rl_sar.train_cli import main
+
+if __name__ == "__main__":
+    sys.exit(main())
