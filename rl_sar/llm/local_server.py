@@ -3,7 +3,7 @@
 ``LocalLLMServer`` runs ``python -m llama_cpp.server`` (the ``[local-llm]`` extra) as a child process
 in its own session, waits until ``GET /v1/models`` answers, and stops it again: at the end of the
 ``with`` block, on an exception or Ctrl-C inside it, and at interpreter exit. On Linux the child also
-gets SIGTERM if this process dies without cleaning up (``PR_SET_PDEATHSIG``), so a killed run leaves
+gets SIGKILL if this process dies without cleaning up (``PR_SET_PDEATHSIG``), so a killed run leaves
 no server behind. (Linux sends that signal when the *thread* that started the child exits: start the
 server from the main thread or from a thread that outlives it.) The server's stdout and stderr go to a log file, never to the terminal.
 
@@ -14,9 +14,10 @@ By hand: ``python -m rl_sar.llm.local_server --model smollm2-135m --port 8080`` 
 prints the ``--base-url`` to give ``eval.py --planner llm``.
 
 Structured output: this llama-cpp-python server (0.3.x) constrains replies to a JSON schema with
-``response_format={"type": "json_object", "schema": {...}}``; it rejects OpenAI's
-``{"type": "json_schema", ...}`` with HTTP 422 (its request type allows only "text" and
-"json_object"). See ``scripts/measure_local_llm.py``.
+``response_format={"type": "json_object", "schema": {...}}`` (a grammar built from the schema). It
+refuses OpenAI's ``{"type": "json_schema", "json_schema": {...}}``: its request type allows only
+"text" and "json_object", and the validation error comes back as HTTP 500, not 4xx, so a client
+that retries 5xx repeats it. See ``scripts/measure_local_llm.py``.
 """
 
 from __future__ import annotations
@@ -27,13 +28,13 @@ import dataclasses
 import importlib.util
 import logging
 import os
+import re
 import signal
 import socket
 import subprocess
 import sys
 import tempfile
 import time
-from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Optional, Union
@@ -68,12 +69,14 @@ class LocalServerConfig:
     """Address the server listens on; keep it on loopback, the server has no authentication."""
     port: int = 0
     """TCP port, 0 picks a free one."""
-    n_threads: int = 2
-    """CPU threads for generation and for prompt processing, threads."""
+    n_threads: int = 1
+    """CPU threads for generation and prompt processing; 1 because on a shared 2-core machine ggml's spinning threads made 2 run 2-6x slower (scripts/measure_local_llm.py), threads."""
     n_ctx: int = 2048
     """Context window: the paper's segment prompt plus its reply is under 700 tokens, tokens."""
     n_batch: int = 512
     """Prompt tokens evaluated per batch, tokens."""
+    seed: Optional[int] = None
+    """Sampler seed set when the model loads (replies then repeat for the same request sequence); None: llama.cpp's random seed."""
     chat_format: Optional[str] = None
     """llama-cpp-python chat format name; None: the known model's own (gemma3-270m: gemma), else the GGUF's chat template."""
     start_timeout_s: float = 120.0
@@ -127,7 +130,7 @@ def _child_env() -> dict[str, str]:
 
 
 def _death_signal_preexec():
-    """A preexec_fn that asks Linux to SIGTERM the child when this process dies; None elsewhere."""
+    """A preexec_fn that asks Linux to SIGKILL the child when this process dies; None elsewhere."""
     if not sys.platform.startswith("linux"):
         return None
     try:
@@ -141,19 +144,31 @@ def _death_signal_preexec():
 
     def preexec() -> None:
         # Runs in the forked child before exec; resolved above so that it only makes a syscall.
-        prctl(pr_set_pdeathsig, int(signal.SIGTERM))
+        # SIGKILL, not SIGTERM: on SIGTERM uvicorn waits for the request in flight to finish
+        # generating, for a client that is gone.
+        prctl(pr_set_pdeathsig, int(signal.SIGKILL))
         if os.getppid() != parent:  # the parent died before prctl took effect
             os._exit(1)
 
     return preexec
 
 
+# llama.cpp's own words for a load failure ("invalid magic characters", "error loading model").
+_ERROR_LINE = re.compile(r"error|invalid|failed|exception", re.IGNORECASE)
+
+
 def _tail(path: Path, lines: int) -> str:
+    """The last ``lines`` lines of the log, after any earlier lines that report an error."""
     try:
         with path.open("r", encoding="utf-8", errors="replace") as f:
-            return "".join(deque(f, maxlen=lines)).rstrip()
+            all_lines = f.readlines()
     except OSError as exc:
         return f"(could not read {path}: {exc})"
+    tail = all_lines[-lines:]
+    earlier = [line for line in all_lines[:-lines] if _ERROR_LINE.search(line)][-5:]
+    if earlier:
+        tail = ["(earlier errors)\n", *earlier, "(last lines)\n", *tail]
+    return "".join(tail).rstrip()
 
 
 class LocalLLMServer:
@@ -263,7 +278,7 @@ class LocalLLMServer:
                     try:
                         proc.wait(timeout=self.config.stop_timeout_s)
                     except subprocess.TimeoutExpired:
-                        logger.warning("llama.cpp server pid %d ignored SIGTERM; killing its group", pgid)
+                        logger.warning("llama.cpp server pid %d still running %.1f s after SIGTERM (a request in flight?); killing its group", pgid, self.config.stop_timeout_s)
             finally:
                 # Also on a second Ctrl-C during the wait: kill whatever is left of the group, reap.
                 _signal_group(pgid, signal.SIGKILL)
@@ -289,6 +304,8 @@ class LocalLLMServer:
             "--n_batch", str(cfg.n_batch),
             "--n_gpu_layers", "0",
         ]
+        if cfg.seed is not None:
+            cmd += ["--seed", str(cfg.seed)]
         chat_format = cfg.chat_format or default_chat_format(cfg.model)
         if chat_format is not None:
             cmd += ["--chat_format", chat_format]

@@ -1,0 +1,235 @@
+"""Measure the local llama.cpp models on the paper's prompts: latency, JSON validity, rules broken.
+
+For each model (one server each, started by ``LocalLLMServer``) and each output mode, the paper's
+segment prompt and stuck prompt (``rl_sar.llm.prompts``, section 5.2) are sent for ``--calls``
+cases each: the eight compass directions in turn, from starts drawn within 10 m of the centre (the
+evaluation protocol's start), through the project's own ``ChatClient``, one attempt per call.
+Every reply goes through ``rl_sar.llm.validation``.
+
+Modes:
+- ``free``    no response_format: the model writes what it likes;
+- ``schema``  ``response_format={"type": "json_object", "schema": S}`` with S the schema the
+              navigator sends (``validation.WAYPOINTS_RESPONSE_SCHEMA`` / ``STUCK_RESPONSE_SCHEMA``).
+              This is the form this llama-cpp-python server accepts; OpenAI's
+              ``{"type": "json_schema", ...}`` is refused (HTTP 500), which the script checks first;
+- ``tight``   as ``schema``, with the waypoint count and the 3 coordinates fixed in the schema
+              (minItems = maxItems), so the grammar itself enforces rule ``count`` and the shape.
+
+Columns: latency p50/p95 of one call (s); ``json``: the whole reply parses as a JSON object, no
+repair; ``valid``: the validator accepts it (repairs of fences or duplicates allowed, as the
+navigator does); ``rules``: replies breaking each rule (validation's names).
+
+    /work/venv/bin/python scripts/measure_local_llm.py --calls 8 --out runs/measure_local_llm
+
+Keep it small: the server uses ``--n-threads`` CPU threads (LocalServerConfig's default).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import math
+import statistics
+import sys
+import time
+from collections import Counter
+from pathlib import Path
+from typing import Any, Optional
+
+import numpy as np
+
+from rl_sar.llm import prompts, validation
+from rl_sar.llm.client import ChatClient, LLMError
+from rl_sar.llm.config import LLMConfig, PlannerConfig
+from rl_sar.llm.directions import DIRECTIONS, direction_vector
+from rl_sar.llm.local_models import KNOWN_MODELS, available_models
+from rl_sar.llm.local_server import LocalLLMServer, LocalServerConfig
+
+logger = logging.getLogger("measure_local_llm")
+
+MODES = ("free", "schema", "tight")
+KINDS = ("segment", "stuck")
+STORIES = (
+    "A hiker went missing {d} of the ranger station; search {d}.",
+    "Search {d} for a missing child last seen near the trail.",
+    "An injured climber called for help from somewhere {d} of base camp.",
+)
+
+
+def build_cases(n: int, rng: np.random.Generator, planner: PlannerConfig) -> list[dict[str, Any]]:
+    """``n`` segment+stuck cases: directions in turn, starts within 10 m of the centre."""
+    names = list(DIRECTIONS)
+    cases = []
+    for i in range(n):
+        direction = names[i % len(names)]
+        vec = direction_vector(direction)
+        r, phi = 10.0 * math.sqrt(rng.random()), 2 * math.pi * rng.random()
+        pos = np.array([r * math.cos(phi), r * math.sin(phi), planner.altitude_m])
+        num_wp = math.ceil(planner.segment_length_m / planner.spacing_m)
+        first = pos + vec * planner.spacing_m
+        first[2] = planner.altitude_m
+        spoken = direction if len(direction) == 5 or direction in ("east", "west") else direction[:5] + "-" + direction[5:]
+        story = STORIES[i % len(STORIES)].format(d=spoken)
+        n_obst = int(rng.integers(1, 5))
+        obstacles = sorted((round(float(rng.uniform(0.4, planner.stuck_obstacle_range_m)), 2),
+                            round(float(rng.uniform(-180, 180)), 0)) for _ in range(n_obst))
+        cases.append({
+            "direction": direction, "vector": vec.tolist(), "pos": pos.tolist(), "num_wp": num_wp,
+            "segment": prompts.segment_prompt(
+                story=story, segment_number=1, current_pos=pos, direction=direction, vector=vec,
+                spacing=planner.spacing_m, num_wp=num_wp, segment_dist=planner.segment_length_m,
+                first_waypoint=first, altitude=planner.altitude_m, bounds=planner.bounds_m),
+            "stuck": prompts.stuck_prompt(
+                current_pos=pos, target_pos=first, stuck_steps=planner.stuck_steps,
+                close_obstacles=obstacles, obstacle_range=planner.stuck_obstacle_range_m),
+        })
+    return cases
+
+
+def response_format(mode: str, kind: str, num_wp: int) -> Optional[dict[str, Any]]:
+    """The response_format of a mode, in the form llama-cpp-python's server accepts."""
+    if mode == "free":
+        return None
+    if kind == "stuck":
+        return {"type": "json_object", "schema": validation.STUCK_RESPONSE_SCHEMA}
+    if mode == "schema":
+        return {"type": "json_object", "schema": validation.WAYPOINTS_RESPONSE_SCHEMA}
+    point = {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3}
+    tight = {
+        "type": "object",
+        "properties": {"waypoints": {"type": "array", "items": point, "minItems": num_wp, "maxItems": num_wp}},
+        "required": ["waypoints"],
+        "additionalProperties": False,
+    }
+    return {"type": "json_object", "schema": tight}
+
+
+def strict_json_object(text: str) -> bool:
+    """The whole reply is one JSON object, as the prompt asks (no repair)."""
+    try:
+        return isinstance(json.loads(text), dict)
+    except ValueError:
+        return False
+
+
+def percentile(values: list[float], q: float) -> float:
+    return float(np.percentile(values, q)) if values else float("nan")
+
+
+def check_json_schema_form(client: ChatClient) -> Optional[int]:
+    """HTTP status this server gives OpenAI's ``{"type": "json_schema"}`` form (None if accepted)."""
+    try:
+        client.chat([{"role": "user", "content": "Reply {}"}], validation.response_format("stuck"))
+        return None
+    except LLMError as exc:
+        return getattr(exc, "status", -1)
+
+
+def measure_model(model: str, cases: list[dict[str, Any]], modes: tuple[str, ...], args, planner: PlannerConfig,
+                  calls_log) -> list[dict[str, Any]]:
+    rows = []
+    t0 = time.monotonic()
+    log_path = Path(args.out) / f"server_{model}.log" if args.out else None
+    with LocalLLMServer(model, n_threads=args.n_threads, seed=args.seed, log_path=log_path) as server:
+        start_s = time.monotonic() - t0
+        base = LLMConfig(base_url=server.base_url, model=server.model_name, api_key_env="",
+                         temperature=args.temperature, max_tokens=args.max_tokens, read_timeout_s=180.0,
+                         max_attempts=1, json_schema=True)
+        with ChatClient(base, rng=np.random.default_rng(args.seed)) as client:
+            json_schema_status = check_json_schema_form(client)
+            for mode in modes:
+                for kind in KINDS:
+                    latencies, n_json, n_valid, n_errors = [], 0, 0, 0
+                    rules: Counter = Counter()
+                    for i, case in enumerate(cases):
+                        rf = response_format(mode, kind, case["num_wp"])
+                        messages = [{"role": "user", "content": case[kind]}]
+                        try:
+                            result = client.chat(messages, rf)
+                        except LLMError as exc:
+                            n_errors += 1
+                            calls_log.write(json.dumps({"model": model, "mode": mode, "kind": kind, "case": i,
+                                                        "error": str(exc)}) + "\n")
+                            continue
+                        text = result.text
+                        latencies.append(result.latency_s)
+                        n_json += strict_json_object(text)
+                        if kind == "segment":
+                            verdict = validation.validate_waypoints(
+                                text, current_pos=case["pos"], vector=case["vector"],
+                                expected_count=case["num_wp"], config=planner)
+                        else:
+                            verdict = validation.validate_stuck(text)
+                        n_valid += verdict.valid
+                        rules.update(verdict.rules)
+                        calls_log.write(json.dumps({
+                            "model": model, "mode": mode, "kind": kind, "case": i, "direction": case["direction"],
+                            "latency_s": round(result.latency_s, 3), "reply": text, "json": strict_json_object(text),
+                            "valid": verdict.valid, "rules": list(verdict.rules)}) + "\n")
+                    n = len(cases)
+                    row = {
+                        "model": model, "mode": mode, "kind": kind, "calls": n, "errors": n_errors,
+                        "latency_p50_s": percentile(latencies, 50), "latency_p95_s": percentile(latencies, 95),
+                        "json_rate": n_json / n, "valid_rate": n_valid / n, "rules": dict(rules),
+                        "server_start_s": start_s, "json_schema_form_status": json_schema_status,
+                    }
+                    rows.append(row)
+                    logger.info("%s", _row_text(row))
+    return rows
+
+
+def _row_text(row: dict[str, Any]) -> str:
+    rules = ", ".join(f"{k} {v}" for k, v in sorted(row["rules"].items(), key=lambda kv: -kv[1])) or "-"
+    return (f"| {row['model']} | {row['mode']} | {row['kind']} | {row['calls']} | "
+            f"{row['latency_p50_s']:.2f} | {row['latency_p95_s']:.2f} | {row['json_rate']:.2f} | "
+            f"{row['valid_rate']:.2f} | {row['errors']} | {rules} |")
+
+
+def main(argv: Optional[list[str]] = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--models", nargs="+", default=None, help=f"known names or .gguf paths (default: installed of {list(KNOWN_MODELS)})")
+    parser.add_argument("--modes", nargs="+", default=list(MODES), choices=MODES)
+    parser.add_argument("--calls", type=int, default=8, help="cases per model x mode x prompt")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the cases and of the server's sampler")
+    parser.add_argument("--temperature", type=float, default=LLMConfig().temperature)
+    parser.add_argument("--max-tokens", type=int, default=160, help="cap per reply: a correct 4-waypoint reply is about 100 tokens; bounds a rambling reply's CPU time, tokens")
+    parser.add_argument("--n-threads", type=int, default=LocalServerConfig().n_threads)
+    parser.add_argument("--out", default=None, help="directory for summary.json, calls.jsonl and the server logs")
+    args = parser.parse_args(argv)
+    if args.calls < 1:
+        raise ValueError(f"--calls must be >= 1, got {args.calls}")
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+    logging.getLogger("httpx").setLevel(logging.WARNING)
+    logging.getLogger("rl_sar.llm.client").setLevel(logging.WARNING)
+    models = args.models or available_models()
+    if not models:
+        raise SystemExit(f"no local model installed; known: {list(KNOWN_MODELS)}")
+    planner = PlannerConfig()
+    cases = build_cases(args.calls, np.random.default_rng(args.seed), planner)
+    out = Path(args.out) if args.out else None
+    if out:
+        out.mkdir(parents=True, exist_ok=True)
+    calls_log = open(out / "calls.jsonl", "w") if out else open("/dev/null", "w")
+    rows = []
+    t0 = time.monotonic()
+    with calls_log:
+        for model in models:
+            rows += measure_model(model, cases, tuple(args.modes), args, planner, calls_log)
+    header = ("| model | mode | prompt | calls | p50 s | p95 s | json | valid | errors | rules broken (replies) |\n"
+              "|---|---|---|---|---|---|---|---|---|---|")
+    print(header)
+    for row in rows:
+        print(_row_text(row))
+    starts = {r["model"]: (r["server_start_s"], r["json_schema_form_status"]) for r in rows}
+    for model, (start_s, status) in starts.items():
+        print(f"{model}: server ready in {start_s:.1f} s; OpenAI json_schema response_format -> "
+              f"{'accepted' if status is None else f'HTTP {status}'}")
+    print(f"total {time.monotonic() - t0:.0f} s")
+    if out:
+        (out / "summary.json").write_text(json.dumps({"args": vars(args), "rows": rows}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
