@@ -221,6 +221,19 @@ def test_success_terminates(post_env):
     assert_last_step_only(steps, "success", terminated=True)
     assert steps[-1][4]["distance"] < EMPTY.goal_radius_m
     assert steps[-1][4]["reward_terms"]["success"] == EMPTY.success_reward > 0
+    assert steps[-1][4]["goal_reached"] and not any(info["goal_reached"] for *_, info in steps[:-1])
+
+
+def test_reaching_the_goal_need_not_end_the_episode():
+    env = SAREnv(dataclasses.replace(EMPTY, terminate_on_goal=False, max_episode_steps=50))
+    try:
+        env.reset(options={"world": scene(), "start": (0.0, 0.0), "goal": (1.5, 0.0)})
+        steps = run(env, [PX] * 6)
+        assert len(steps) == 6 and not any(te or tr for _, _, te, tr, _ in steps)
+        assert [info["goal_reached"] for *_, info in steps] == [False, False, False, True, True, True]
+        assert all("termination_reason" not in info for *_, info in steps)
+    finally:
+        env.close()
 
 
 @pytest.mark.parametrize("start, action", [((49.0, 0.0), PX), ((-49.0, 0.0), MX), ((0.0, 49.0), PY),
@@ -257,15 +270,23 @@ def test_timeout_of_a_bare_env_follows_the_config():
 # --- rewards -------------------------------------------------------------------------------------
 
 
-def test_reward_terms_add_up_and_each_fires_somewhere(post_env):
-    env = post_env
+def test_reward_terms_add_up_and_each_fires_somewhere():
+    cfg = dataclasses.replace(EMPTY, step_penalty=-0.01)  # the step term is 0 by default
+    env = gym.make(ENV_ID, config=cfg)
+    try:
+        _reward_terms_add_up_and_each_fires_somewhere(env, cfg)
+    finally:
+        env.close()
+
+
+def _reward_terms_add_up_and_each_fires_somewhere(env, cfg):
     fired = {}
     seen = []
 
     def record(steps):
         for _, reward, _, _, info in steps:
             terms = info["reward_terms"]
-            assert set(terms) == {"progress", "proximity", "collision", "success"}
+            assert set(terms) >= {"progress", "proximity", "collision", "success", "step"}
             assert reward == pytest.approx(sum(terms.values()), abs=1e-12)
             for k, v in terms.items():
                 fired[k] = fired.get(k, False) or v != 0
@@ -276,19 +297,19 @@ def test_reward_terms_add_up_and_each_fires_somewhere(post_env):
     env.reset(options={"world": scene(POST), "start": (0.0, 5.0), "goal": (6.0, 5.0)})
     open_flight = record(run(env, [PX] * 5))
     for _, reward, _, _, info in open_flight:
-        assert info["reward_terms"]["progress"] == pytest.approx(EMPTY.step_length_m)
-        assert info["reward_terms"]["proximity"] == 0
+        assert info["reward_terms"]["progress"] == pytest.approx(cfg.step_length_m)
+        assert info["reward_terms"]["proximity"] == 0 and info["reward_terms"]["step"] == cfg.step_penalty
         assert reward > 0
     assert not fired["proximity"] and not fired["collision"] and not fired["success"]
     # Flying away loses progress.
-    assert record(run(env, [MX]))[0][4]["reward_terms"]["progress"] == pytest.approx(-EMPTY.step_length_m)
+    assert record(run(env, [MX]))[0][4]["reward_terms"]["progress"] == pytest.approx(-cfg.step_length_m)
 
     # Into the post: proximity grows as it nears, then the collision penalty.
     env.reset(options={"world": scene(POST), "start": (0.0, 0.0), "goal": (-5.0, 0.0)})
     steps = record(run(env, [PX] * 10))
     prox = [info["reward_terms"]["proximity"] for *_, info in steps]
     assert prox[0] == 0 and prox[1] < 0 and prox[2] < prox[1]  # lidar 1.3-0.3 m: inside the 1 m threshold
-    assert all(-EMPTY.proximity_penalty <= v <= 0 for v in prox)
+    assert all(-cfg.proximity_penalty <= v <= 0 for v in prox)
 
     env.reset(options={"world": scene(POST), "start": (0.0, 0.0), "goal": (0.0, 1.2)})
     record(run(env, [PY] * 10))
