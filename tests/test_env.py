@@ -336,7 +336,7 @@ def test_bad_actions_goals_and_starts_raise_with_the_value():
             with pytest.raises(ValueError, match=str(bad)):
                 env.step(bad)
         env.step(np.int64(PX))  # numpy integers are fine
-        with pytest.raises(ValueError, match="60"):
+        with pytest.raises(ValueError, match=r"goal \(60\.0, 0\.0\) is outside"):  # plain numbers, no np.float64
             env.reset(options={"goal": (60.0, 0.0)})
         with pytest.raises(ValueError, match="-70"):
             env.set_goal((0.0, -70.0))

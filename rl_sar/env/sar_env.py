@@ -182,7 +182,7 @@ class SAREnv(gym.Env):
             victims = [self._check_xy(v, "victim") for v in options["victims"]]
             for v in victims:
                 if self.world.clearance(np.asarray(v))[()] <= VICTIM_RADIUS_M:
-                    raise ValueError(f"victim position {tuple(v)} is inside or touching an obstacle")
+                    raise ValueError(f"victim position {tuple(v.tolist())} is inside or touching an obstacle")
             self.victims = [tuple(map(float, v)) for v in victims]
             self.sim.set_victims(self.victims)
         elif self.victims:
@@ -193,7 +193,7 @@ class SAREnv(gym.Env):
         if "start" in options:
             start = self._check_point(options["start"], "start")
             if self.world.clearance(start[:2])[()] <= cfg.drone_radius_m:
-                raise ValueError(f"start {tuple(start)} is inside or touching an obstacle")
+                raise ValueError(f"start {tuple(start.tolist())} is inside or touching an obstacle")
         else:
             start = None
         if "goal" in options:
@@ -355,7 +355,7 @@ class SAREnv(gym.Env):
         if arr.shape[0] not in (2, 3) or not np.all(np.isfinite(arr)):
             raise ValueError(f"{name} must be finite (x, y) or (x, y, z), got {value!r}")
         if max(abs(arr[0]), abs(arr[1])) >= self._limit_r:
-            raise ValueError(f"{name} {tuple(arr)} is outside the arena: |x| and |y| must be "
+            raise ValueError(f"{name} {tuple(arr.tolist())} is outside the arena: |x| and |y| must be "
                              f"< {self._limit_r:g} m")
         return arr[:2]
 
@@ -384,7 +384,7 @@ class SAREnv(gym.Env):
             if ok.any():
                 g = cand[np.argmax(ok)]
                 return s, np.array([g[0], g[1], cfg.altitude_m])
-        raise RuntimeError(f"could not draw a free goal {lo}-{hi} m from start {tuple(s)} "
+        raise RuntimeError(f"could not draw a free goal {lo}-{hi} m from start {tuple(s.tolist())} "
                            f"in arena {self.arena_seed}")
 
     def _follow_camera(self) -> None:
