@@ -59,6 +59,8 @@ class EnvConfig:
     """LiDAR range measured from the drone's centre, m."""
     goal_radius_m: float = 0.5
     """The goal counts as reached within this distance, m."""
+    planar_goal_distance: bool = True
+    """d_t measured in the horizontal plane (goals are all at flight altitude, and the observation has no altitude); False: 3-D."""
     goal_distance_m: tuple[float, float] = (3.0, 10.0)
     """Range of start-to-goal distances drawn by a reset without options, m."""
     spawn_clearance_m: float = 0.5

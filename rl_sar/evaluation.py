@@ -304,11 +304,10 @@ def run_evaluation(stories: Sequence[str], planner_kind: str, out_dir: str | Pat
         if planner_kind == "local":
             from rl_sar.llm import LLMConfig
             from rl_sar.llm.local_server import LocalLLMServer
-            server = LocalLLMServer(local_model) if local_model else LocalLLMServer()
+            server = LocalLLMServer(local_model, log_path=out_dir / "llm_server.log")
             server.start()
-            base = llm_config or LLMConfig()
-            llm_config = dataclasses.replace(base, base_url=server.base_url, model=server.model_name,
-                                             api_key_env="")
+            # No API key goes to a local server, whatever $OPENROUTER_API_KEY holds.
+            llm_config = server.llm_config(llm_config or LLMConfig())
             kind_for_backend = "llm"
         else:
             kind_for_backend = planner_kind

@@ -54,7 +54,7 @@ def main(argv: list[str] | None = None) -> int:
             if not train_cfg.run_dir:
                 stamp = time.strftime("%Y%m%d-%H%M%S")
                 train_cfg = dataclasses.replace(train_cfg, run_dir=str(Path("runs") / f"{stamp}_seed{train_cfg.seed}"))
-    except ValueError as exc:  # a config rejected a value: say which, as argparse does
+    except (ValueError, FileNotFoundError) as exc:  # a bad value or no run to resume: say which, as argparse does
         parser.error(str(exc))
 
     trainer = Trainer(env_cfg, dqn_cfg, train_cfg, train_cfg.run_dir)

@@ -111,7 +111,7 @@ class Trainer:
         self.buffer_rng = np.random.default_rng(seeds[1])
         torch.manual_seed(train_config.seed)
         self.vec = make_vector_env(train_config.n_envs, env_config, mode=train_config.vector_mode,
-                                   max_episode_steps=EVAL_MAX_EPISODE_STEPS)
+                                   max_episode_steps=EVAL_MAX_EPISODE_STEPS, info_keys=("termination_reason",))
         obs_dim = int(np.prod(self.vec.single_observation_space.shape))
         n_actions = int(self.vec.single_action_space.n)
         self.agent = DQNAgent(obs_dim, n_actions, dqn_config, self.agent_rng, device=train_config.device)

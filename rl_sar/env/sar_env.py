@@ -207,7 +207,7 @@ class SAREnv(gym.Env):
         self._yaw = float(options.get("start_yaw", 0.0))
         self._heading_vec = np.array([math.cos(self._yaw), math.sin(self._yaw)])
         self._goal = goal.copy()
-        self._prev_dist = float(np.linalg.norm(goal - start))
+        self._prev_dist = _norm(self._goal_delta())
         self._steps = 0
         self._done = False
         self._limit = cfg.max_episode_steps or _registered_limit(self.spec)
@@ -245,9 +245,10 @@ class SAREnv(gym.Env):
         out_of_bounds = max(abs(new[0]), abs(new[1])) >= self._limit_r
         collision = (not out_of_bounds) and bool(self.sim.drone_contacts())
         self._lidar = self.lidar.scan(new, self._yaw)
-        dist = _norm(self._goal - new)
+        dist = _norm(self._goal_delta())
+        flat = 2 if cfg.planar_goal_distance else 3
         success = (not collision and not out_of_bounds
-                   and _segment_distance(old, new, self._goal) < cfg.goal_radius_m)
+                   and _segment_distance(old[:flat], new[:flat], self._goal[:flat]) < cfg.goal_radius_m)
 
         nearest = float(self._lidar.min())
         closeness = (cfg.proximity_threshold_m - nearest) / (cfg.proximity_threshold_m - cfg.drone_radius_m)
@@ -293,7 +294,7 @@ class SAREnv(gym.Env):
         change is not rewarded or punished as if the drone had moved.
         """
         self._goal = self._check_point(goal, "goal")
-        self._prev_dist = float(np.linalg.norm(self._goal - self._pos))
+        self._prev_dist = _norm(self._goal_delta())
         return self._observation()
 
     def camera_frame(self) -> CameraFrame:
@@ -327,9 +328,16 @@ class SAREnv(gym.Env):
 
     # --- helpers ---------------------------------------------------------------------------------
 
+    def _goal_delta(self) -> np.ndarray:
+        """w_t - p_t, with the vertical part dropped when d_t is planar."""
+        delta = self._goal - self._pos
+        if self.config.planar_goal_distance:
+            delta[2] = 0.0
+        return delta
+
     def _observation(self) -> np.ndarray:
         cfg = self.config
-        delta = self._goal - self._pos
+        delta = self._goal_delta()
         dist = math.sqrt(float(delta @ delta))
         bearing = _wrap(math.atan2(delta[1], delta[0]) - self._yaw)
         obs = np.empty(cfg.n_rays + 2, dtype=np.float32)
@@ -339,7 +347,7 @@ class SAREnv(gym.Env):
         return obs
 
     def _info(self) -> dict[str, Any]:
-        delta = self._goal - self._pos
+        delta = self._goal_delta()
         dist = _norm(delta)
         return {
             "position": self._pos.copy(),

@@ -15,7 +15,7 @@ an ``AsyncVectorEnv`` round trip costs more than this env's step, so with
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Literal, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -36,22 +36,52 @@ def make_env(config: EnvConfig | None = None, max_episode_steps: int | None = No
     return SAREnv(cfg)
 
 
+class KeepInfo(gym.Wrapper):
+    """Passes on only the named ``info`` keys.
+
+    ``SyncVectorEnv`` merges every key of every sub-env's info into arrays on
+    every step, which costs about 120 us per env step with the full info
+    (``bench/env_throughput.py``), as much as the env step itself. The trainer
+    needs only the episode's end reason, so it keeps just that.
+    """
+
+    def __init__(self, env: gym.Env, keys: Sequence[str]) -> None:
+        super().__init__(env)
+        self.keys = tuple(keys)
+
+    def _filter(self, info: dict) -> dict:
+        return {k: info[k] for k in self.keys if k in info}
+
+    def reset(self, **kwargs):
+        obs, info = self.env.reset(**kwargs)
+        return obs, self._filter(info)
+
+    def step(self, action):
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        return obs, reward, terminated, truncated, self._filter(info)
+
+
 def make_vector_env(
     n: int,
     config: EnvConfig | None = None,
     mode: Literal["sync", "async"] = "sync",
     max_episode_steps: int | None = None,
+    info_keys: Sequence[str] | None = None,
 ) -> gym.vector.VectorEnv:
     """``n`` independent envs with ``AutoresetMode.SAME_STEP``.
 
     Seed them with ``vec.reset(seed=s)``: sub-env i gets seed s + i, so each
     starts in its own arena and draws its own later arenas from its own rng.
+    ``info_keys``: keep only these info keys (all when None); see :class:`KeepInfo`.
     """
     if n <= 0:
         raise ValueError(f"n must be > 0, got {n}")
     if mode not in ("sync", "async"):
         raise ValueError(f"mode must be 'sync' or 'async', got {mode!r}")
-    fns = [lambda: make_env(config, max_episode_steps) for _ in range(n)]
+    if info_keys is None:
+        fns = [lambda: make_env(config, max_episode_steps) for _ in range(n)]
+    else:
+        fns = [lambda: KeepInfo(make_env(config, max_episode_steps), info_keys) for _ in range(n)]
     cls = SyncVectorEnv if mode == "sync" else AsyncVectorEnv
     return cls(fns, autoreset_mode=AutoresetMode.SAME_STEP)
 
