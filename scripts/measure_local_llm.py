@@ -17,11 +17,35 @@ Modes:
 
 Columns: latency p50/p95 of one call (s); ``json``: the whole reply parses as a JSON object, no
 repair; ``valid``: the validator accepts it (repairs of fences or duplicates allowed, as the
-navigator does); ``rules``: replies breaking each rule (validation's names).
+navigator does); ``1st wp``: fraction of segment replies whose first waypoint lies within 1 m of the
+one the prompt dictates, and the median distance (partial credit where nothing passes);
+``rules``: replies breaking each rule (validation's names).
 
     /work/venv/bin/python scripts/measure_local_llm.py --calls 8 --out runs/measure_local_llm
 
 Keep it small: the server uses ``--n-threads`` CPU threads (LocalServerConfig's default).
+
+Results, 2026-12-14, llama-cpp-python 0.3.36 (AVX2 build), 1 thread, temperature 0.1, seed 0, on a
+2-core machine shared with training runs (load average 3-6, so latencies are pessimistic), 8 calls
+per cell, ``--calls 8`` (19 min):
+
+| model | mode | prompt | p50 s | p95 s | json | valid | 1st wp <=1 m | rules broken (replies of 8) |
+|---|---|---|---|---|---|---|---|---|
+| smollm2-135m | free | segment | 17.1 | 18.9 | 0.00 | 0.00 | 0/8 | not_json 8 |
+| smollm2-135m | free | stuck | 10.0 | 14.1 | 0.00 | 0.50 | - | format 6, not_json 2, schema 2 |
+| smollm2-135m | schema | segment | 14.0 | 22.0 | 0.88 | 0.00 | 4/8 | direction 5, altitude 4, count 4, spacing 4, duplicate 2, schema 2, not_json 1 |
+| smollm2-135m | schema | stuck | 4.5 | 5.0 | 1.00 | 1.00 | - | - |
+| smollm2-135m | tight | segment | 14.4 | 16.5 | 1.00 | 0.00 | 8/8 | direction 6, altitude 5, duplicate 5, count 5, spacing 5 |
+| smollm2-135m | tight | stuck | 2.8 | 3.2 | 1.00 | 1.00 | - | - |
+| gemma3-270m | free | segment | 23.2 | 30.5 | 0.00 | 0.00 | 0/8 | not_json 8 |
+| gemma3-270m | free | stuck | 12.9 | 22.7 | 0.00 | 1.00 | - | format 8 (it echoes the prompt, whose example JSON then passes) |
+| gemma3-270m | schema | segment | 25.6 | 28.4 | 0.00 | 0.00 | 0/8 | not_json 8 (endless arrays cut at --max-tokens) |
+| gemma3-270m | schema | stuck | 3.4 | 3.9 | 1.00 | 1.00 | - | - |
+| gemma3-270m | tight | segment | 12.9 | 16.9 | 1.00 | 0.00 | 1/8 | direction 7, altitude 5, duplicate 3, count 3, spacing 1 |
+| gemma3-270m | tight | stuck | 2.6 | 3.2 | 1.00 | 1.00 | - | - |
+
+Every valid stuck reply was "skip", the option the prompt's example shows. OpenAI's json_schema
+form of response_format: HTTP 500 from both servers. Server start: 1.6 s (SmolLM2), 2.2 s (Gemma).
 """
 
 from __future__ import annotations
@@ -76,6 +100,7 @@ def build_cases(n: int, rng: np.random.Generator, planner: PlannerConfig) -> lis
                             round(float(rng.uniform(-180, 180)), 0)) for _ in range(n_obst))
         cases.append({
             "direction": direction, "vector": vec.tolist(), "pos": pos.tolist(), "num_wp": num_wp,
+            "first": first.tolist(),
             "segment": prompts.segment_prompt(
                 story=story, segment_number=1, current_pos=pos, direction=direction, vector=vec,
                 spacing=planner.spacing_m, num_wp=num_wp, segment_dist=planner.segment_length_m,
@@ -113,6 +138,16 @@ def strict_json_object(text: str) -> bool:
         return False
 
 
+def first_waypoint_error(text: str, first: list[float]) -> Optional[float]:
+    """Horizontal distance from the reply's first waypoint to the one the prompt dictates, m (None: no waypoint)."""
+    try:
+        data, _ = validation.extract_json(text)
+        x, y = float(data["waypoints"][0][0]), float(data["waypoints"][0][1])
+    except (validation.NotJSON, KeyError, IndexError, TypeError, ValueError):
+        return None
+    return math.hypot(x - first[0], y - first[1])
+
+
 def percentile(values: list[float], q: float) -> float:
     return float(np.percentile(values, q)) if values else float("nan")
 
@@ -140,7 +175,7 @@ def measure_model(model: str, cases: list[dict[str, Any]], modes: tuple[str, ...
             json_schema_status = check_json_schema_form(client)
             for mode in modes:
                 for kind in KINDS:
-                    latencies, n_json, n_valid, n_errors = [], 0, 0, 0
+                    latencies, first_errors, n_json, n_valid, n_errors = [], [], 0, 0, 0
                     rules: Counter = Counter()
                     for i, case in enumerate(cases):
                         rf = response_format(mode, kind, case["num_wp"])
@@ -156,6 +191,9 @@ def measure_model(model: str, cases: list[dict[str, Any]], modes: tuple[str, ...
                         latencies.append(result.latency_s)
                         n_json += strict_json_object(text)
                         if kind == "segment":
+                            err = first_waypoint_error(text, case["first"])
+                            if err is not None:
+                                first_errors.append(err)
                             verdict = validation.validate_waypoints(
                                 text, current_pos=case["pos"], vector=case["vector"],
                                 expected_count=case["num_wp"], config=planner)
@@ -172,6 +210,8 @@ def measure_model(model: str, cases: list[dict[str, Any]], modes: tuple[str, ...
                         "model": model, "mode": mode, "kind": kind, "calls": n, "errors": n_errors,
                         "latency_p50_s": percentile(latencies, 50), "latency_p95_s": percentile(latencies, 95),
                         "json_rate": n_json / n, "valid_rate": n_valid / n, "rules": dict(rules),
+                        "first_wp_err_median_m": percentile(first_errors, 50) if first_errors else None,
+                        "first_wp_within_1m": sum(e <= 1.0 for e in first_errors) / n if kind == "segment" else None,
                         "server_start_s": start_s, "json_schema_form_status": json_schema_status,
                     }
                     rows.append(row)
@@ -181,9 +221,12 @@ def measure_model(model: str, cases: list[dict[str, Any]], modes: tuple[str, ...
 
 def _row_text(row: dict[str, Any]) -> str:
     rules = ", ".join(f"{k} {v}" for k, v in sorted(row["rules"].items(), key=lambda kv: -kv[1])) or "-"
+    err = row.get("first_wp_err_median_m")
+    first = "-" if row.get("first_wp_within_1m") is None else (
+        f"{row['first_wp_within_1m']:.2f} / {err:.1f}" if err is not None else f"{row['first_wp_within_1m']:.2f} / -")
     return (f"| {row['model']} | {row['mode']} | {row['kind']} | {row['calls']} | "
             f"{row['latency_p50_s']:.2f} | {row['latency_p95_s']:.2f} | {row['json_rate']:.2f} | "
-            f"{row['valid_rate']:.2f} | {row['errors']} | {rules} |")
+            f"{row['valid_rate']:.2f} | {first} | {row['errors']} | {rules} |")
 
 
 def main(argv: Optional[list[str]] = None) -> int:
@@ -216,8 +259,8 @@ def main(argv: Optional[list[str]] = None) -> int:
     with calls_log:
         for model in models:
             rows += measure_model(model, cases, tuple(args.modes), args, planner, calls_log)
-    header = ("| model | mode | prompt | calls | p50 s | p95 s | json | valid | errors | rules broken (replies) |\n"
-              "|---|---|---|---|---|---|---|---|---|---|")
+    header = ("| model | mode | prompt | calls | p50 s | p95 s | json | valid | 1st wp <=1 m / median err m "
+              "| errors | rules broken (replies) |\n|---|---|---|---|---|---|---|---|---|---|---|")
     print(header)
     for row in rows:
         print(_row_text(row))

@@ -260,6 +260,20 @@ def test_chat_completion_answers(local_llm_server):
 
 
 @needs_local_llm
+def test_project_client_talks_to_the_server(local_llm_server):
+    """The project's own ChatClient, configured by llm_config(), gets a reply."""
+    import numpy as np
+
+    from rl_sar.llm.client import ChatClient
+
+    config = local_llm_server.llm_config(max_tokens=8, temperature=0.0, max_attempts=1)
+    assert config.base_url == local_llm_server.base_url and config.api_key_env == ""
+    with ChatClient(config, rng=np.random.default_rng(0)) as client:
+        result = client.chat([{"role": "user", "content": "Say OK."}])
+    assert result.text.strip()
+
+
+@needs_local_llm
 def test_schema_constrained_reply_is_valid_json(local_llm_server):
     """The stuck decision under this server's schema form, response_format type json_object + schema."""
     schema = {

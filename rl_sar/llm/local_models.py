@@ -91,8 +91,11 @@ KNOWN_MODELS: dict[str, LocalModelSpec] = {
     )
 }
 
-# Chosen by scripts/measure_local_llm.py (see its docstring for the table): the model whose
-# schema-constrained segment plans passed validation most often on this CPU.
+# Chosen with scripts/measure_local_llm.py (results in its docstring). Neither small model wrote a
+# segment plan that passes validation; SmolLM2 is the one that follows the prompt at all (under the
+# count-fixed schema it copied the dictated first waypoint 8/8 times, Gemma 270M base 1/8; under the
+# navigator's schema its replies parsed 7/8, Gemma's 0/8), at equal latency, half the size, and
+# served in place (no assembly). Both answer the stuck prompt validly under a schema.
 DEFAULT_LOCAL_MODEL = "smollm2-135m"
 
 

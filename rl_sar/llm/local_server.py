@@ -37,11 +37,14 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Optional, Union
+from typing import IO, TYPE_CHECKING, Optional, Union
 
 import httpx
 
 from rl_sar.llm.local_models import DEFAULT_LOCAL_MODEL, default_chat_format, model_label, resolve_model
+
+if TYPE_CHECKING:
+    from rl_sar.llm.config import LLMConfig
 
 logger = logging.getLogger(__name__)
 
@@ -206,6 +209,20 @@ class LocalLLMServer:
         if self.port is None:
             raise LocalServerError("the server is not started; use `with LocalLLMServer(...)` or start()")
         return f"http://{self.config.host}:{self.port}/v1"
+
+    def llm_config(self, base: Optional["LLMConfig"] = None, **overrides) -> "LLMConfig":
+        """An LLMConfig that talks to this server: its base_url and model name, no API key.
+
+        Leave ``json_schema`` off unless the client sends this server's form of response_format
+        (``{"type": "json_object", "schema": ...}``, see the module docstring).
+        """
+        from rl_sar.llm.config import LLMConfig
+
+        if self.model_name is None:
+            raise LocalServerError("the server is not started; use `with LocalLLMServer(...)` or start()")
+        fields = dict(base_url=self.base_url, model=self.model_name, api_key_env="")
+        fields.update(overrides)
+        return dataclasses.replace(base or LLMConfig(), **fields)
 
     @property
     def pid(self) -> Optional[int]:
