@@ -229,6 +229,12 @@ def generate_world(cfg: EnvConfig, rng: np.random.Generator, seed: int | None = 
               for name in ("buildings", "trees", "rocks", "logs", "artificial")}
     obstacles: list[Obstacle] = []
     building_boxes: list[tuple[float, float, float]] = []  # x, y, bounding radius
+    # Every obstacle either stays below the lowest point the drone's sphere can reach or rises above
+    # the highest: then the planar LiDAR, at any altitude of the band, sees exactly the obstacles the
+    # drone can touch. The observation has no altitude, so an obstacle the drone could hit at one
+    # altitude and not see at another would make collisions unobservable (and the Z actions a trap).
+    low_top = band[0] - 0.1
+    tall = band[1] + 0.1
 
     def spot(radius: float, keep_off_buildings: float = 0.3) -> tuple[float, float] | None:
         """A centre for a shape of bounding ``radius``, clear of buildings, the centre disk and walls."""
@@ -272,7 +278,9 @@ def generate_world(cfg: EnvConfig, rng: np.random.Generator, seed: int | None = 
 
     for _ in range(counts["rocks"]):
         grey = rng.uniform(0.35, 0.55)
-        hx, hy, hz = rng.uniform(0.2, 0.7, size=3)
+        hx, hy = rng.uniform(0.2, 0.8, size=2)
+        # Half are stones below the flight band, half boulders that rise above it.
+        hz = rng.uniform(0.1, low_top / 2) if rng.uniform() < 0.5 else rng.uniform(tall / 2, tall / 2 + 0.6)
         xy = spot(math.hypot(hx, hy))
         if xy is not None:
             obstacles.append(Obstacle("rock", "box", (xy[0], xy[1], hz), half_extents=(hx, hy, hz),
@@ -280,7 +288,7 @@ def generate_world(cfg: EnvConfig, rng: np.random.Generator, seed: int | None = 
                                       colour=(grey, grey, grey * 0.95, 1.0)))
 
     for _ in range(counts["logs"]):
-        r = rng.uniform(0.15, 0.35)
+        r = rng.uniform(0.12, low_top / 2)
         length = rng.uniform(2.0, 5.0)
         xy = spot(length / 2)
         if xy is not None:
@@ -293,22 +301,22 @@ def generate_world(cfg: EnvConfig, rng: np.random.Generator, seed: int | None = 
         yaw = float(rng.uniform(-math.pi, math.pi))
         if kind == "crate":
             hx, hy = rng.uniform(0.3, 0.7, size=2)
-            hz = rng.uniform(0.6, 1.3)
+            hz = rng.uniform(tall / 2, tall / 2 + 0.5)  # stacked crates
             xy = spot(math.hypot(hx, hy))
             ob = None if xy is None else Obstacle("crate", "box", (xy[0], xy[1], hz), half_extents=(hx, hy, hz),
                                                   yaw=yaw, colour=(0.65, 0.45, 0.2, 1.0))
         elif kind == "post":
-            r, h = rng.uniform(0.1, 0.2), rng.uniform(2.5, 4.0)
+            r, h = rng.uniform(0.1, 0.2), rng.uniform(tall, tall + 1.5)
             xy = spot(r)
             ob = None if xy is None else Obstacle("post", "cylinder", (xy[0], xy[1], h / 2), radius=r, length=h,
                                                   colour=(0.2, 0.2, 0.22, 1.0))
         elif kind == "barrier":
-            hx, hy, hz = rng.uniform(1.0, 2.0), 0.1, rng.uniform(0.8, 1.3)
+            hx, hy, hz = rng.uniform(1.0, 2.0), 0.1, rng.uniform(tall / 2, tall / 2 + 0.4)
             xy = spot(hx)
             ob = None if xy is None else Obstacle("barrier", "box", (xy[0], xy[1], hz), half_extents=(hx, hy, hz),
                                                   yaw=yaw, colour=(0.95, 0.55, 0.1, 1.0))
         else:
-            r, h = rng.uniform(0.3, 0.45), rng.uniform(1.2, 2.4)
+            r, h = rng.uniform(0.3, 0.45), rng.uniform(tall, tall + 0.8)  # tanks
             xy = spot(r)
             ob = None if xy is None else Obstacle("barrel", "cylinder", (xy[0], xy[1], h / 2), radius=r, length=h,
                                                   colour=(0.1, 0.35, 0.6, 1.0))
