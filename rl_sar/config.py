@@ -77,8 +77,8 @@ class EnvConfig:
     """C < 0: reward on the step that touches an obstacle, reward."""
     success_reward: float = 10.0
     """R_success > 0: reward on the step that reaches the goal, reward."""
-    step_penalty: float = 0.0
-    """Reward added on every step (<= 0): a time cost that makes hovering strictly worse than progress, reward."""
+    step_penalty: float = -0.3
+    """Reward added on every step (<= 0), a departure from paper 2.4: a time cost that keeps hovering, the no-op Z moves and back-and-forth loops below progress (README, "Choices"), reward."""
     terminate_on_goal: bool = True
     """End the episode when the goal is reached (training); the mission controller turns this off and moves the goal on."""
     max_episode_steps: Optional[int] = None
@@ -166,16 +166,16 @@ class DQNConfig:
     """theta^- <- theta every this many transitions (paper 4.3: N = 500), transitions."""
     eps_start: float = 1.0
     """epsilon_0 of the exponential decay (paper 4.4), 1."""
-    eps_min: float = 0.05
+    eps_min: float = 0.1
     """epsilon_min, the floor of the decay, 1."""
     eps_decay: float = 3.0e-5
     """lambda of epsilon_t = max(eps_min, eps_0 exp(-lambda t)), 1/transition."""
-    loss: Literal["mse", "huber"] = "mse"
-    """TD loss: mse is the paper's squared TD error (4.2); huber is SB3's."""
+    loss: Literal["mse", "huber"] = "huber"
+    """TD loss: huber (as SB3; squared below a TD error of 1, linear above) or mse, the paper's 4.2; huber is the default because mse was measured to learn worse here (README, "Choices")."""
     double_dqn: bool = False
     """Pick a' with the online network and score it with the target network (van Hasselt 2016)."""
-    max_grad_norm: float = 0.0
-    """Clip the gradient norm to this value (0: no clipping, as the paper), 1."""
+    max_grad_norm: float = 10.0
+    """Clip the gradient norm to this value (0: no clipping, as the paper; 10 as SB3), 1."""
 
     def __post_init__(self) -> None:
         if not self.hidden_sizes or any(h <= 0 for h in self.hidden_sizes):

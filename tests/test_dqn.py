@@ -85,7 +85,7 @@ def test_double_dqn_target_scores_the_online_argmax_with_the_target_net():
 
 
 def test_loss_is_the_mean_squared_td_error():
-    agent = _hand_agent(gamma=GAMMA)
+    agent = _hand_agent(gamma=GAMMA, loss="mse")
     loss, q_sa = agent.loss(_batch())
     np.testing.assert_allclose(q_sa.detach().numpy(), Q_SA, rtol=1e-6)
     expected = np.mean((np.array(Y_DQN) - np.array(Q_SA)) ** 2)
@@ -118,7 +118,7 @@ def test_grad_norm_clipping_bounds_the_step():
     batch = _batch()
     grads = {}
     for clip in (0.0, 0.1):
-        agent = _hand_agent(gamma=GAMMA, max_grad_norm=clip)
+        agent = _hand_agent(gamma=GAMMA, max_grad_norm=clip, loss="mse")
         agent.optimizer = torch.optim.SGD(agent.q_net.parameters(), lr=1.0)  # step = -gradient, readable
         w0 = [p.detach().clone() for p in agent.q_net.parameters()]
         agent.update(batch)
