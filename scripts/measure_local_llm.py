@@ -10,8 +10,10 @@ Modes:
 - ``free``    no response_format: the model writes what it likes;
 - ``schema``  ``response_format={"type": "json_object", "schema": S}`` with S the schema the
               navigator sends (``validation.WAYPOINTS_RESPONSE_SCHEMA`` / ``STUCK_RESPONSE_SCHEMA``).
-              This is the form this llama-cpp-python server accepts; OpenAI's
-              ``{"type": "json_schema", ...}`` is refused (HTTP 500), which the script checks first;
+              This is the form this llama-cpp-python server accepts (the navigator's client sends
+              it with ``LLMConfig.schema_style="json_object"``, which ``LocalLLMServer.llm_config``
+              sets); OpenAI's ``{"type": "json_schema", ...}`` is refused (HTTP 500, which the client
+              does not retry), which the script checks first;
 - ``tight``   as ``schema``, with the waypoint count and the 3 coordinates fixed in the schema
               (minItems = maxItems), so the grammar itself enforces rule ``count`` and the shape.
 

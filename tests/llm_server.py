@@ -12,7 +12,7 @@ import socket
 import threading
 from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
 
 @dataclass
@@ -46,10 +46,16 @@ class Seen:
 
 
 class ScriptedServer:
-    """Context manager: ``with ScriptedServer([chat("..."), Reply(500)]) as server: server.base_url``."""
+    """Context manager: ``with ScriptedServer([chat("..."), Reply(500)]) as server: server.base_url``.
 
-    def __init__(self, script: list[Reply] | None = None) -> None:
+    ``gate(body)``, when given, sees each request body first; a Reply it returns is sent instead of
+    the script's next one (which stays queued), as a server that refuses a request before any work.
+    """
+
+    def __init__(self, script: list[Reply] | None = None,
+                 gate: Optional[Callable[[Any], Optional[Reply]]] = None) -> None:
         self.script: list[Reply] = list(script or [])
+        self.gate = gate
         self.requests: list[Seen] = []
         self._lock = threading.Lock()
         outer = self
@@ -67,7 +73,9 @@ class ScriptedServer:
                     body = raw.decode("utf-8", "replace")
                 with outer._lock:
                     outer.requests.append(Seen(self.path, dict(self.headers.items()), body))
-                    reply = outer.script.pop(0) if outer.script else Reply(599, {"error": "script exhausted"})
+                    reply = outer.gate(body) if outer.gate is not None else None
+                    if reply is None:
+                        reply = outer.script.pop(0) if outer.script else Reply(599, {"error": "script exhausted"})
                 if reply.delay_s:
                     threading.Event().wait(reply.delay_s)
                 payload = reply.body if isinstance(reply.body, (str, bytes)) else json.dumps(reply.body)
@@ -105,6 +113,24 @@ class ScriptedServer:
     def __exit__(self, *exc: Any) -> None:
         self._server.shutdown()
         self._server.server_close()
+
+
+def llama_cpp_gate(body: Any) -> Optional[Reply]:
+    """llama-cpp-python 0.3.x's server: a response_format type other than text/json_object is a 500.
+
+    The body is the one that server sends (captured from llama-cpp-python 0.3.36); a json_object
+    response_format must carry its schema as a JSON object under "schema".
+    """
+    fmt = body.get("response_format") if isinstance(body, dict) else None
+    if fmt is None:
+        return None
+    kind = fmt.get("type")
+    if kind not in ("text", "json_object") or ("schema" in fmt and not isinstance(fmt["schema"], dict)):
+        message = ("1 validation error:\n  {'type': 'literal_error', 'loc': ('body', 'response_format', 'type'), "
+                   "'msg': \"Input should be 'text' or 'json_object'\", 'input': '" + str(kind) + "'}")
+        return Reply(500, {"error": {"message": message, "type": "internal_server_error", "param": None,
+                                     "code": None}})
+    return None
 
 
 def closed_port_url() -> str:

@@ -10,9 +10,11 @@ from datetime import datetime, timedelta, timezone
 import numpy as np
 import pytest
 
-from llm_server import FAKE_KEY, Reply, ScriptedServer, chat, closed_port_url, make_client
+from llm_server import FAKE_KEY, Reply, ScriptedServer, chat, closed_port_url, llama_cpp_gate, make_client
 from rl_sar.llm.client import (ChatClient, LLMConnectionError, LLMHTTPError, LLMResponseError,
-                               LLMTimeoutError, parse_retry_after)
+                               LLMTimeoutError, parse_retry_after, rejects_response_format,
+                               styled_response_format)
+from rl_sar.llm.validation import STUCK_RESPONSE_SCHEMA, WAYPOINTS_RESPONSE_SCHEMA, response_format
 from rl_sar.llm.config import LLMConfig
 
 MESSAGES = [{"role": "user", "content": "Return ONLY JSON"}]
@@ -52,6 +54,61 @@ def test_response_format_is_sent_only_when_configured():
         on.chat(MESSAGES, fmt)
     assert "response_format" not in server.requests[0].body
     assert server.requests[1].body["response_format"] == fmt
+
+
+def test_schema_style_json_object_sends_llama_cpp_form_which_it_accepts():
+    with ScriptedServer([chat('{"waypoints": [[0, 5, 1.5]]}')], gate=llama_cpp_gate) as server:
+        client, sleeper = make_client(server.base_url, json_schema=True, schema_style="json_object")
+        result = client.chat(MESSAGES, response_format("segment"))
+    assert result.text == '{"waypoints": [[0, 5, 1.5]]}'
+    (seen,) = server.requests
+    assert seen.body["response_format"] == {"type": "json_object", "schema": WAYPOINTS_RESPONSE_SCHEMA}
+    assert result.request_body["response_format"] == seen.body["response_format"]  # what llm_calls.jsonl records
+    assert sleeper.waits == []
+
+
+def test_openai_form_refused_by_llama_cpp_with_500_is_not_retried():
+    with ScriptedServer([chat("never sent")], gate=llama_cpp_gate) as server:
+        client, sleeper = make_client(server.base_url, json_schema=True, max_attempts=4)
+        with pytest.raises(LLMHTTPError, match=r"rejected response_format 'json_schema'.*json_object") as info:
+            client.chat(MESSAGES, response_format("stuck"))
+    assert info.value.status == 500
+    assert len(server.requests) == 1 and len(info.value.attempts) == 1
+    assert sleeper.waits == []
+    assert server.requests[0].body["response_format"]["type"] == "json_schema"
+
+
+def test_a_500_that_names_response_format_is_retried_when_none_was_sent():
+    body = {"error": {"message": "validation error on response_format"}}
+    with ScriptedServer([Reply(500, body), chat("ok")]) as server:
+        client, sleeper = make_client(server.base_url, json_schema=False)
+        result = client.chat(MESSAGES, response_format("stuck"))
+    assert [a.status for a in result.attempts] == [500, 200]
+    assert "response_format" not in server.requests[0].body
+
+
+def test_styled_response_format_converts_between_the_two_forms():
+    openai = response_format("stuck")
+    llama = styled_response_format(openai, "json_object")
+    assert llama == {"type": "json_object", "schema": STUCK_RESPONSE_SCHEMA}
+    assert styled_response_format(openai, "json_schema") is openai
+    # A form given explicitly (scripts/measure_local_llm.py sends llama.cpp's) goes out unchanged.
+    assert styled_response_format(llama, "json_schema") is llama
+    assert styled_response_format(llama, "json_object") is llama
+    assert styled_response_format({"type": "text"}, "json_object") == {"type": "text"}
+    with pytest.raises(ValueError, match="'grammar'"):
+        styled_response_format(openai, "grammar")
+
+
+@pytest.mark.parametrize("status, text, rejected", [
+    (500, "{'loc': ('body', 'response_format', 'type'), 'type': 'literal_error'}", True),
+    (400, '{"error": "response_format json_schema is not supported by this model"}', True),
+    (500, '{"error": "CUDA out of memory"}', False),
+    (503, '{"error": "invalid upstream response"}', False),
+    (200, "response_format invalid", False),
+])
+def test_rejects_response_format(status, text, rejected):
+    assert rejects_response_format(status, text) is rejected
 
 
 def test_500_then_success_retries_with_jittered_exponential_backoff():

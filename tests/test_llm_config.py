@@ -57,3 +57,15 @@ def test_command_line_is_generated_from_the_configs():
                             "--base-url", "http://127.0.0.1:8080/v1"])
     assert dataclass_from_args(PlannerConfig, ns) == PlannerConfig(spacing_m=4.0, prompt="waypoints")
     assert dataclass_from_args(LLMConfig, ns).json_schema is True
+    assert dataclass_from_args(LLMConfig, ns).schema_style == "json_schema"
+    ns = parser.parse_args(["--json-schema", "true", "--schema-style", "json_object"])
+    assert dataclass_from_args(LLMConfig, ns).schema_style == "json_object"
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--schema-style", "grammar"])
+
+
+def test_schema_style_defaults_to_openai_and_rejects_others():
+    assert LLMConfig().schema_style == "json_schema"
+    assert LLMConfig(schema_style="json_object").schema_style == "json_object"
+    with pytest.raises(ValueError, match="'json_schem'"):
+        LLMConfig(schema_style="json_schem")

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from llm_server import Reply, ScriptedServer, chat, closed_port_url, make_client, waypoints_json
+from llm_server import Reply, ScriptedServer, chat, closed_port_url, llama_cpp_gate, make_client, waypoints_json
 from rl_sar.llm.backend import HTTPBackend, LLMReply, LLMRequest
 from rl_sar.llm.config import PlannerConfig
 from rl_sar.llm.directions import DIRECTIONS
@@ -242,6 +242,34 @@ def test_non_retryable_http_errors_fall_back_after_one_request(status, tmp_path)
     (line,) = read_calls(tmp_path)
     assert line["error"]["type"] == "LLMHTTPError" and line["error"]["status"] == status
     assert line["fallback"] and line["response"] is None
+
+
+def test_llama_cpp_style_schema_reaches_a_llama_cpp_server_and_is_recorded(tmp_path):
+    with ScriptedServer([chat(waypoints_json(NORTH_SEGMENT)), chat('{"decision": "continue"}')],
+                        gate=llama_cpp_gate) as server:
+        nav, _ = http_navigator(server, tmp_path, json_schema=True, schema_style="json_object")
+        nav.start("north", START)
+        wps = nav.next_segment(START)
+        decision = nav.resolve_stuck(START, wps[0], 40, [(1.0, 90.0)])
+    assert [w.tolist() for w in wps] == NORTH_SEGMENT and decision == "continue"
+    forms = [r.body["response_format"] for r in server.requests]
+    assert [f["type"] for f in forms] == ["json_object", "json_object"]
+    assert forms[0]["schema"]["required"] == ["waypoints"]
+    assert forms[1]["schema"]["properties"]["decision"]["enum"]
+    assert [line["request"]["response_format"] for line in read_calls(tmp_path)] == forms
+    assert nav.stats.fallbacks == 0
+
+
+def test_openai_style_schema_at_a_llama_cpp_server_falls_back_after_one_request(tmp_path):
+    with ScriptedServer(gate=llama_cpp_gate) as server:
+        nav, sleeper = http_navigator(server, tmp_path, json_schema=True, max_attempts=4)
+        nav.start("east", START)
+        wps = nav.next_segment(START)
+    assert len(server.requests) == 1 and sleeper.waits == []
+    assert wps[0].tolist() == [5.0, 0.0, 1.5]
+    (line,) = read_calls(tmp_path)
+    assert line["error"]["status"] == 500 and "rejected response_format" in line["error"]["message"]
+    assert line["fallback"]
 
 
 def test_server_down_falls_back_and_never_raises(tmp_path):

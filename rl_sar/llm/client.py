@@ -5,7 +5,9 @@ read timeouts. Retries, with exponential backoff and jitter, happen only where t
 help: timeouts, connection errors, HTTP 408, 429 and 5xx (and the same codes reported inside a
 200 body, as OpenRouter does for upstream failures). A server's ``Retry-After`` (seconds or an
 HTTP date) is honoured up to ``retry_after_max_s``. Other 4xx (400 bad request, 401/403 bad key)
-fail at once: repeating them cannot succeed.
+fail at once: repeating them cannot succeed, nor can a 5xx whose body says the request's
+``response_format`` was rejected (llama.cpp's server answers OpenAI's json_schema form with 500).
+With ``json_schema`` on, response_format is sent in the form ``LLMConfig.schema_style`` names.
 
 The API key is read from the environment variable named by ``LLMConfig.api_key_env`` and is
 sent only as ``Authorization: Bearer ...``. It is kept out of every log line, exception message,
@@ -35,6 +37,37 @@ logger = logging.getLogger(__name__)
 
 RETRYABLE_STATUS = frozenset({408, 429}) | frozenset(range(500, 600))
 _SNIPPET_CHARS = 300
+
+
+def styled_response_format(response_format: dict[str, Any], style: str) -> dict[str, Any]:
+    """``response_format`` in the wire form of ``style`` (LLMConfig.schema_style).
+
+    The navigator builds OpenAI's ``{"type": "json_schema", "json_schema": {"name", "schema", "strict"}}``
+    (also vLLM's and OpenRouter's form): style ``json_schema`` sends it as given. Style ``json_object``
+    turns it into llama.cpp's ``{"type": "json_object", "schema": S}`` (a grammar built from S), as
+    llama-cpp-python 0.3.x refuses the OpenAI form. Any other response_format is sent as given.
+    """
+    kind = response_format.get("type")
+    if style == "json_schema":
+        return response_format
+    if style == "json_object":
+        spec = response_format.get("json_schema")
+        if kind == "json_schema" and isinstance(spec, dict) and isinstance(spec.get("schema"), dict):
+            return {"type": "json_object", "schema": spec["schema"]}
+        return response_format
+    raise ValueError(f"schema_style must be 'json_schema' or 'json_object', got {style!r}")
+
+
+# llama-cpp-python's words for a request field that fails its pydantic validation.
+_REJECTION_WORDS = ("validation error", "literal_error", "not supported", "unsupported", "invalid")
+
+
+def rejects_response_format(status: int, text: str) -> bool:
+    """Whether an error reply says the request's response_format is unacceptable (not a transient failure)."""
+    if status < 400 or "response_format" not in text:
+        return False
+    lowered = text.lower()
+    return any(word in lowered for word in _REJECTION_WORDS)
 
 
 class JitterRNG(Protocol):
@@ -197,7 +230,7 @@ class ChatClient:
             "max_tokens": self.config.max_tokens,
         }
         if self.config.json_schema and response_format is not None:
-            body["response_format"] = response_format
+            body["response_format"] = styled_response_format(response_format, self.config.schema_style)
         return body
 
     def chat(self, messages: Sequence[Mapping[str, str]],
@@ -258,6 +291,13 @@ class ChatClient:
                                  status=None, retryable=False) from None
         status = response.status_code
         if status != 200:
+            if "response_format" in body and rejects_response_format(status, response.text):
+                # llama.cpp's server answers a response_format it cannot parse with 500: the same
+                # request would be refused on every attempt.
+                raise _AttemptFailed(LLMHTTPError, f"HTTP {status}, the server rejected response_format "
+                                     f"{body['response_format'].get('type')!r} (schema_style "
+                                     f"{self.config.schema_style!r}; llama.cpp wants 'json_object'): "
+                                     f"{self._snippet(response.text)}", status=status, retryable=False)
             retry_after = parse_retry_after(response.headers.get("Retry-After"))
             raise _AttemptFailed(LLMHTTPError, f"HTTP {status}: {self._snippet(response.text)}",
                                  status=status, retryable=status in RETRYABLE_STATUS,

@@ -10,6 +10,9 @@ import math
 from dataclasses import dataclass
 from typing import Literal
 
+# The two forms of a JSON-schema response_format in the wild (see rl_sar.llm.client.styled_response_format).
+SCHEMA_STYLES = ("json_schema", "json_object")
+
 
 @dataclass(frozen=True)
 class LLMConfig:
@@ -39,6 +42,8 @@ class LLMConfig:
     """Longest wait a server's Retry-After header is honoured for, s."""
     json_schema: bool = False
     """Send response_format with the reply's JSON schema (strict); off by default as many Gemma endpoints reject it."""
+    schema_style: Literal["json_schema", "json_object"] = "json_schema"
+    """Form of response_format sent with json_schema on: json_schema is OpenAI's/vLLM's/OpenRouter's ({"type": "json_schema", "json_schema": {...}}), json_object is llama.cpp's ({"type": "json_object", "schema": {...}})."""
 
     def __post_init__(self) -> None:
         if not (self.base_url.startswith("http://") or self.base_url.startswith("https://")):
@@ -49,6 +54,8 @@ class LLMConfig:
             raise ValueError(f"temperature must lie in [0, 2], got {self.temperature}")
         if not isinstance(self.max_tokens, int) or self.max_tokens <= 0:
             raise ValueError(f"max_tokens must be an integer > 0, got {self.max_tokens!r}")
+        if self.schema_style not in SCHEMA_STYLES:
+            raise ValueError(f"schema_style must be one of {SCHEMA_STYLES}, got {self.schema_style!r}")
         if not isinstance(self.max_attempts, int) or self.max_attempts <= 0:
             raise ValueError(f"max_attempts must be an integer > 0, got {self.max_attempts!r}")
         for name in ("connect_timeout_s", "read_timeout_s"):
