@@ -20,6 +20,8 @@ from pathlib import Path
 from rl_sar.cli_args import add_dataclass_args, dataclass_from_args
 
 DEFAULT_STORY = "search north-east for a missing hiker"
+LOCAL_MAX_TOKENS = 160
+LOCAL_READ_TIMEOUT_S = 120.0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -73,6 +75,14 @@ def main(argv: list[str] | None = None) -> int:
         eval_cfg = dataclass_from_args(EvalConfig, args)
         mission_cfg = dataclass_from_args(MissionConfig, args)
         llm_cfg = dataclass_from_args(LLMConfig, args)
+        if args.planner == "local":
+            # A 135M model on one CPU core writes ~10 tokens/s: keep replies short and wait longer for them,
+            # unless the command line says otherwise.
+            given = vars(args)
+            llm_cfg = dataclasses.replace(
+                llm_cfg,
+                max_tokens=given.get("LLMConfig.max_tokens", LOCAL_MAX_TOKENS),
+                read_timeout_s=given.get("LLMConfig.read_timeout_s", LOCAL_READ_TIMEOUT_S))
         planner_cfg = dataclass_from_args(PlannerConfig, args)
         stories = all_direction_stories(args.story_template) if args.all_directions else [story]
     except (ValueError, KeyError) as exc:

@@ -348,6 +348,7 @@ def run_evaluation(stories: Sequence[str], planner_kind: str, out_dir: str | Pat
         "checkpoint_step": ck.get("step"),
         "model": (llm_config.model if llm_config is not None and planner_kind in ("llm", "local") else None),
         "json_schema": bool(getattr(llm_config, "json_schema", False)) if planner_kind in ("llm", "local") else None,
+        "schema_style": getattr(llm_config, "schema_style", None) if planner_kind in ("llm", "local") else None,
     }
     metrics = summarize(story_field, direction_field, planner_kind, all_records, nav_total, eval_config,
                         mission_config, extra)
