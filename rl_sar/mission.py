@@ -177,16 +177,19 @@ class MissionController:
         return out
 
     def run(self, planner, story: str, start: Sequence[float], victims: Sequence[Sequence[float]],
-            arena_seed: int, grid: Optional[OccupancyGrid] = None, snapshot_path: Optional[str] = None,
+            arena_seed: Optional[int], grid: Optional[OccupancyGrid] = None, snapshot_path: Optional[str] = None,
             on_step: Optional[Callable[[int], None]] = None) -> MissionResult:
         """Fly one mission from ``start`` in the arena ``arena_seed`` with ``victims`` standing in it."""
         cfg, env = self.config, self.env
         t0 = time.perf_counter()
         plan = planner.start(story, start)
         vector = np.asarray(getattr(plan, "vector", np.array([0.0, 1.0, 0.0])), float)
-        # The arena is the one of ``arena_seed`` (cached: no rebuild); the first goal comes below.
-        obs, info = env.reset(options={"arena_seed": arena_seed, "start": start, "goal": start,
-                                       "victims": [tuple(v[:2]) for v in victims]})
+        # The arena is the one of ``arena_seed`` (cached: no rebuild), or the current one for None;
+        # the first goal comes below.
+        options = {"start": start, "goal": start, "victims": [tuple(v[:2]) for v in victims]}
+        if arena_seed is not None:
+            options["arena_seed"] = arena_seed
+        obs, info = env.reset(options=options)
         pos = info["position"]
         observed = np.zeros(grid.shape, dtype=bool) if grid is not None else None
         queue: list[Target] = []
