@@ -154,9 +154,9 @@ class DQNConfig:
     """Discount factor (paper 6.2), 1."""
     buffer_size: int = 200_000
     """Replay buffer capacity (paper 6.2), transitions."""
-    batch_size: int = 64
+    batch_size: int = 128
     """Transitions per gradient step, transitions."""
-    train_freq: int = 8
+    train_freq: int = 4
     """One round of gradient steps every this many transitions, transitions."""
     gradient_steps: int = 1
     """Gradient steps per round, steps."""

@@ -218,6 +218,10 @@ def summarize(story: str, direction: str, planner_kind: str, records: Sequence[E
         "exhausted_rate": ep["exhausted_rate"],
         "mean_time_to_rescue_s": ep["mean_time_to_rescue_s"],
         "median_time_to_rescue_s": ep["median_time_to_rescue_s"],
+        # Over all episodes, a victim not found counting as found at the end of the budget: a lower
+        # bound that does not reward a planner for succeeding only on the easy episodes.
+        "median_time_to_rescue_censored_s": float(np.median([
+            r.time_to_rescue_s if r.success else mission.max_steps * extra.get("step_dt_s", 0.1) for r in records])),
         "rescues_found": ep["rescues_found"],
         "rescues_censored": ep["rescues_censored"],
         "spl": ep["spl"],
@@ -244,6 +248,7 @@ RESULT_ROWS = (
     ("exhausted_rate", "boundary reached, not found", "{:.2f}"),
     ("mean_time_to_rescue_s", "mean time to rescue (s)", "{:.1f}"),
     ("median_time_to_rescue_s", "median time to rescue (s)", "{:.1f}"),
+    ("median_time_to_rescue_censored_s", "median, not found = budget (s)", "{:.1f}"),
     ("rescues_censored", "not found (censored)", "{}"),
     ("spl", "SPL", "{:.3f}"),
     ("coverage_ratio", "coverage ratio", "{:.4f}"),
@@ -325,7 +330,8 @@ def run_evaluation(stories: Sequence[str], planner_kind: str, out_dir: str | Pat
                 stats_after = planner.stats.to_dict() if hasattr(planner, "stats") else None
                 nav = _stats_delta(stats_before, stats_after)
                 per_direction[res["direction"]] = summarize(
-                    story, res["direction"], planner_kind, res["records"], nav, eval_config, mission_config, {})
+                    story, res["direction"], planner_kind, res["records"], nav, eval_config, mission_config,
+                    {"step_dt_s": env_cfg.dt})
                 all_records += res["records"]
                 all_episodes += res["episodes"]
                 all_grids.update(res["grids"])
@@ -343,6 +349,7 @@ def run_evaluation(stories: Sequence[str], planner_kind: str, out_dir: str | Pat
     story_field = stories[0] if len(stories) == 1 else list(stories)
     direction_field = next(iter(per_direction)) if len(per_direction) == 1 else "all"
     extra = {
+        "step_dt_s": env_cfg.dt,
         "wall_time_s": wall,
         "checkpoint": str(ck_path),
         "checkpoint_step": ck.get("step"),

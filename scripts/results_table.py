@@ -33,6 +33,7 @@ ROWS = (
     ("timeout_rate", "timeout rate", "{:.2f}"),
     ("exhausted_rate", "boundary reached, not found", "{:.2f}"),
     ("median_time_to_rescue_s", "median time to rescue (s)", "{:.1f}"),
+    ("median_time_to_rescue_censored_s", "median time to rescue, not found = budget (s)", "{:.1f}"),
     ("mean_time_to_rescue_s", "mean time to rescue (s)", "{:.1f}"),
     ("rescues_censored", "not found (censored)", "{}"),
     ("spl", "SPL", "{:.3f}"),
