@@ -208,6 +208,17 @@ class Trainer:
         env_seed = cfg.seed * 1000 if not resume else int(np.random.SeedSequence([cfg.seed, self.step])
                                                           .generate_state(1)[0] % 2**30)
         obs, _ = self.vec.reset(seed=env_seed)
+        overlap = cfg.vector_mode == "async"
+
+        def learn(before: int, after: int) -> None:
+            """The gradient steps due between transition counts ``before`` and ``after``."""
+            if after < dcfg.learning_starts:
+                return
+            n_rounds = after // dcfg.train_freq - before // dcfg.train_freq
+            for _ in range(n_rounds * dcfg.gradient_steps):
+                stats = self.agent.update(self.buffer.sample(dcfg.batch_size))
+                losses.append(stats["loss"])
+                q_means.append(stats["q_mean"])
         ep_return = np.zeros(n_envs)
         ep_len = np.zeros(n_envs, dtype=np.int64)
         losses, q_means = [], []
@@ -218,7 +229,16 @@ class Trainer:
             while self.step < cfg.total_steps:
                 epsilon = exponential_epsilon(self.step, dcfg.eps_start, dcfg.eps_min, dcfg.eps_decay)
                 actions = self.agent.act(obs, epsilon)
-                next_obs, rewards, terminated, truncated, infos = self.vec.step(actions)
+                prev = self.step
+                if overlap:
+                    # The async envs step in their own processes while this one learns: the gradient
+                    # steps due now use the buffer as it was one vector step ago, a one-step delay that
+                    # changes nothing in expectation and puts the second CPU core to work.
+                    self.vec.step_async(actions)
+                    learn(prev, prev + n_envs)
+                    next_obs, rewards, terminated, truncated, infos = self.vec.step_wait()
+                else:
+                    next_obs, rewards, terminated, truncated, infos = self.vec.step(actions)
                 done = np.logical_or(terminated, truncated)
                 # SAME_STEP autoreset: where an episode ended, next_obs is already the reset observation;
                 # the transition's real s' is final_obs. terminated (not truncated) stops bootstrapping.
@@ -241,13 +261,9 @@ class Trainer:
                     ep_return[done] = 0.0
                     ep_len[done] = 0
 
-                prev, self.step = self.step, self.step + n_envs
-                if self.step >= dcfg.learning_starts:
-                    n_rounds = self.step // dcfg.train_freq - prev // dcfg.train_freq
-                    for _ in range(n_rounds * dcfg.gradient_steps):
-                        stats = self.agent.update(self.buffer.sample(dcfg.batch_size))
-                        losses.append(stats["loss"])
-                        q_means.append(stats["q_mean"])
+                self.step = prev + n_envs
+                if not overlap:
+                    learn(prev, self.step)
                 if self.step // dcfg.target_update_interval > prev // dcfg.target_update_interval:
                     self.agent.sync_target()
                 bar.update(n_envs)
