@@ -21,7 +21,7 @@ import platform
 import sys
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Optional, Sequence
 
 import numpy as np
 import torch
@@ -47,22 +47,27 @@ RESUME_FILE = "resume.pt"
 # --------------------------------------------------------------------------------------------------
 
 def evaluate_policy(policy: Callable[[np.ndarray], np.ndarray], env_config: EnvConfig, episodes: int,
-                    arenas: int, seed_base: int = VALIDATION_SEED_BASE, env=None) -> dict[str, Any]:
+                    arenas: int, seed_base: int = VALIDATION_SEED_BASE, env=None,
+                    envs: Optional[Sequence] = None) -> dict[str, Any]:
     """Greedy rollouts on a fixed set of episodes: the same arenas, starts and goals every call.
 
     Episodes are spread over ``arenas`` arenas (seeds ``seed_base + k``); in
     each, the first reset gets the arena's seed and later resets continue its
     rng, so the set is fixed. Outcomes are counted once per episode, on its
     last step (the public code counted success per step and reported 0.0).
+    ``envs``: one env per arena, kept between calls so that no arena is rebuilt
+    (an env resets a seed it already holds without building it again).
     """
-    own_env = env is None
+    own_env = env is None and envs is None
     if own_env:
         env = make_env(env_config, EVAL_MAX_EPISODE_STEPS)
     per_arena = [episodes // arenas + (1 if k < episodes % arenas else 0) for k in range(arenas)]
     returns, lengths, reasons = [], [], collections.Counter()
-    action_counts = np.zeros(env.action_space.n, dtype=np.int64)
+    action_counts = np.zeros((env or envs[0]).action_space.n, dtype=np.int64)
     try:
         for k, n_ep in enumerate(per_arena):
+            if envs is not None:
+                env = envs[k]
             for e in range(n_ep):
                 obs, _ = env.reset(seed=seed_base + k) if e == 0 else env.reset()
                 ep_return, ep_len, done = 0.0, 0, False
@@ -116,7 +121,8 @@ class Trainer:
         n_actions = int(self.vec.single_action_space.n)
         self.agent = DQNAgent(obs_dim, n_actions, dqn_config, self.agent_rng, device=train_config.device)
         self.buffer = ReplayBuffer(dqn_config.buffer_size, obs_dim, self.buffer_rng)
-        self.eval_env = make_env(env_config, EVAL_MAX_EPISODE_STEPS)
+        # One env per validation arena: each is built once, not at every evaluation.
+        self.eval_envs = [make_env(env_config, EVAL_MAX_EPISODE_STEPS) for _ in range(train_config.eval_arenas)]
         self.step = 0
         self.episodes = 0
         self.best: dict[str, Any] | None = None
@@ -300,7 +306,7 @@ class Trainer:
     def _evaluate(self, writer, eval_path: Path, epsilon: float, wall_s: float) -> None:
         cfg = self.cfg
         metrics = evaluate_policy(self.agent.greedy, self.env_config, cfg.eval_episodes, cfg.eval_arenas,
-                                  env=self.eval_env)
+                                  envs=self.eval_envs)
         record = {"step": self.step, **{k: metrics[k] for k in (
             "mean_reward", "mean_ep_length", "success_rate", "collision_rate", "timeout_rate",
             "out_of_bounds_rate", "hover_fraction")}, "epsilon": epsilon, "wall_time_s": round(wall_s, 2)}
@@ -323,7 +329,8 @@ class Trainer:
 
     def close(self) -> None:
         self.vec.close()
-        self.eval_env.close()
+        for env in self.eval_envs:
+            env.close()
 
 
 def _truncate_eval_history(path: Path, step: int) -> None:
