@@ -104,6 +104,7 @@ def test_segments_follow_the_mission_line_despite_drift():
 
 
 def test_far_off_the_line_re_anchors_instead_of_loosening_rules(caplog):
+    caplog.set_level("INFO", logger="rl_sar.llm.navigator")
     nav = Navigator(OfflinePlanner(), CFG)
     nav.start("north", START)
     wps = nav.next_segment([6.0, 10.0, 1.5])  # 6 m east of the line: a first hop back would be 50 deg off

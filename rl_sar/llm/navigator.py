@@ -187,7 +187,7 @@ class Navigator:
         if segment is not None and geometry_violations(self._ideal(segment), p, plan.vector, self.config):
             offset = self._offset_from_line(p)
             self._anchor(p)
-            logger.warning("drone is %.2f m off the mission line: re-anchoring it through %s; "
+            logger.info("drone is %.2f m off the mission line: re-anchoring it through %s; "
                            "new boundary target %s", offset, prompts.fmt_point(p, 2),
                            prompts.fmt_point(self._target, 2))
             segment = self._plan_segment(p)
