@@ -37,7 +37,8 @@ def main() -> int:
     ax2.set_ylabel("eval/mean_reward")
     ax2b.set_ylabel("eval/mean_ep_length")
     ax2.grid(alpha=0.3)
-    fig.legend(loc="lower right", fontsize=8)
+    handles = ax2.get_legend_handles_labels()[0] + ax2b.get_legend_handles_labels()[0]
+    ax2.legend(handles=handles, loc="upper center", fontsize=8)
     fig.tight_layout()
     out = Path(args.out) if args.out else Path(args.run_dir) / "training_curve.png"
     out.parent.mkdir(parents=True, exist_ok=True)
