@@ -51,6 +51,8 @@ class MissionConfig:
     """Getting this much closer to the target than ever before counts as progress (stuck detector), m."""
     max_continues: int = 2
     """After this many 'continue' decisions on one target the controller skips it (no endless loop), decisions."""
+    camera_alternates: bool = True
+    """Every other camera check looks along the mission's direction instead of the direction of travel (a gimbal): the lateral pattern turns the drone sideways, and a victim ahead is then still seen at once."""
     coverage_range_m: float = 25.0
     """Range of the camera footprint counted as observed (the detector still finds a victim there), m."""
 
@@ -220,7 +222,10 @@ class MissionController:
 
         def look() -> bool:
             nonlocal detection, snapshot, ttr, frames
-            frame = env.camera_frame()
+            gimbal = None
+            if cfg.camera_alternates and frames % 2 == 1 and resolves_stuck:
+                gimbal = math.atan2(vector[1], vector[0])
+            frame = env.camera_frame(gimbal)
             frames += 1
             if observed is not None:
                 observe_camera(grid, observed, frame.position[:2], frame.yaw, frame.hfov_deg, cfg.coverage_range_m)

@@ -297,9 +297,12 @@ class SAREnv(gym.Env):
         self._prev_dist = _norm(self._goal_delta())
         return self._observation()
 
-    def camera_frame(self) -> CameraFrame:
-        """Render the forward camera at the drone's pose (costly: only on request)."""
-        return self.camera.render(self._pos, self.camera_yaw)
+    def camera_frame(self, yaw: Optional[float] = None) -> CameraFrame:
+        """Render the camera at the drone's position (costly: only on request).
+
+        It looks along ``camera_yaw`` unless ``yaw`` (rad, 0 = east) turns it, as a gimbal would.
+        """
+        return self.camera.render(self._pos, self.camera_yaw if yaw is None else float(yaw))
 
     @property
     def camera_yaw(self) -> float:
