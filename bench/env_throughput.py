@@ -185,6 +185,10 @@ def main(argv: list[str] | None = None) -> None:
             vec = make_vector_env(n, config=cfg, mode=mode)
             vec.reset(seed=args.seed + 1000 * n)
             vecs[(mode, n)] = (vec, rng.integers(0, env.action_space.n, size=(20_000, n)))
+    # The vector env as the trainer builds it: infos cut down to termination_reason (KeepInfo).
+    train_vec = make_vector_env(4, config=cfg, mode="sync", info_keys=("termination_reason",))
+    train_vec.reset(seed=args.seed + 9000)
+    vecs[("sync", "4 training infos")] = (train_vec, rng.integers(0, env.action_space.n, size=(20_000, 4)))
 
     # The floor: a bare simulator holding the same arena as the env's first one.
     floor_sim = Simulator(cfg.drone_radius_m, cfg.drone_mass_kg)
@@ -233,7 +237,7 @@ def main(argv: list[str] | None = None) -> None:
     print("| case | steps/s | us/step | vs one env |")
     print("|---|---|---|---|")
     order = ["env", "env excl. arena builds", "env step() alone (excl. all resets)", "floor"]
-    order += [f"vec {mode} {n}" for mode in modes for n in VEC_SIZES]
+    order += [f"vec {mode} {n}" for mode in modes for n in VEC_SIZES] + ["vec sync 4 training infos"]
     for name in order:
         med = res.median(name)
         print(f"| {name} | {fmt(res.rows[name])} | {1e6 / med:,.0f} | {med / one_env:.2f} |")
@@ -255,7 +259,8 @@ def main(argv: list[str] | None = None) -> None:
     print(f"one env / floor = {one_env / floor:.2f} (target >= 0.5); "
           f"excl. arena builds {res.median('env excl. arena builds') / floor:.2f}; "
           f"step() alone {res.median('env step() alone (excl. all resets)') / floor:.2f}")
-    print(f"vec sync 4 / one env = {res.median('vec sync 4') / one_env:.2f} per env step (target >= 1.0)")
+    print(f"vec sync 4 / one env = {res.median('vec sync 4') / one_env:.2f} per env step with full infos, "
+          f"{res.median('vec sync 4 training infos') / one_env:.2f} as training builds it (target >= 1.0)")
 
     for vec, _ in vecs.values():
         vec.close()
