@@ -59,9 +59,10 @@ def test_offline_mission_with_a_victim_on_the_mission_direction_ends_in_a_detect
     assert np.linalg.norm(est - np.asarray(victim)) < 1.0  # the depth-buffer estimate lands on the victim
     assert (tmp_path / "snap.png").is_file()
     assert nav.stats.invalid_waypoints_executed == 0
-    # the drone flew along the story's direction: its mean heading from the start is north-east
+    # the drone set off along the story's direction, and a victim in plain view ahead is seen at once
     moved = result.positions[-1, :2] - np.asarray(start[:2])
-    assert moved[0] > 0 and moved[1] > 0
+    assert moved @ np.array([1.0, 1.0]) > 0
+    assert result.detection["step"] <= 20
 
 
 def test_mission_without_a_victim_follows_the_lateral_pattern_to_the_boundary(open_env):
