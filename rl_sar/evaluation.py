@@ -21,7 +21,7 @@ import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable, Optional, Sequence
+from typing import Any, Optional, Sequence
 
 import numpy as np
 
@@ -240,7 +240,7 @@ def summarize(story: str, direction: str, planner_kind: str, records: Sequence[E
     return metrics
 
 
-RESULT_ROWS = (
+RESULT_ROWS = (  # (metrics.json key, label, format): eval.py's table and scripts/results_table.py
     ("success_rate", "success rate", "{:.2f}"),
     ("collision_rate", "collision rate", "{:.2f}"),
     ("timeout_rate", "timeout rate", "{:.2f}"),
@@ -254,6 +254,7 @@ RESULT_ROWS = (
     ("coverage_ratio", "coverage ratio", "{:.4f}"),
     ("path_length_m", "path length (m)", "{:.1f}"),
     ("llm_calls", "LLM calls", "{}"),
+    ("llm_outputs", "LLM replies validated", "{}"),
     ("llm_latency_p50_s", "LLM latency p50 (s)", "{:.3f}"),
     ("llm_latency_p95_s", "LLM latency p95 (s)", "{:.3f}"),
     ("hallucination_rate", "hallucination rate", "{:.3f}"),

@@ -24,7 +24,6 @@ import logging
 import math
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Callable, Optional, Protocol, Sequence
 
 import numpy as np
@@ -111,7 +110,6 @@ class Target:
     position: np.ndarray
     kind: str
     """centre (a planner waypoint), left or right (the lateral pattern), boundary (baseline)."""
-    waypoint_index: int
 
 
 @dataclass
@@ -178,7 +176,7 @@ class MissionController:
                 out.append((p, kind))
         return out
 
-    def run(self, planner, story: str, start: Sequence[float], victims: Sequence[Sequence[float]],
+    def run(self, planner: Planner, story: str, start: Sequence[float], victims: Sequence[Sequence[float]],
             arena_seed: Optional[int], grid: Optional[OccupancyGrid] = None, snapshot_path: Optional[str] = None,
             on_step: Optional[Callable[[int], None]] = None) -> MissionResult:
         """Fly one mission from ``start`` in the arena ``arena_seed`` with ``victims`` standing in it."""
@@ -212,12 +210,11 @@ class MissionController:
             wps = planner.next_segment(p)
             for w in wps:
                 w = np.asarray(w, float)
-                idx = len(waypoints)
                 waypoints.append([round(float(c), 4) for c in w])
                 if cfg.lateral_search and resolves_stuck:
-                    queue.extend(Target(q, kind, idx) for q, kind in self._lateral(w, vector))
+                    queue.extend(Target(q, kind) for q, kind in self._lateral(w, vector))
                 else:
-                    queue.append(Target(w, "centre" if resolves_stuck else "boundary", idx))
+                    queue.append(Target(w, "centre" if resolves_stuck else "boundary"))
             return bool(wps)
 
         def look() -> bool:

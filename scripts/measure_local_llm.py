@@ -56,7 +56,6 @@ import argparse
 import json
 import logging
 import math
-import statistics
 import sys
 import time
 from collections import Counter

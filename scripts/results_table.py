@@ -22,32 +22,10 @@ import sys
 import time
 from pathlib import Path
 
-from rl_sar.evaluation import EvalConfig, all_direction_stories, run_evaluation
+from rl_sar.evaluation import RESULT_ROWS as ROWS, EvalConfig, all_direction_stories, run_evaluation
 from rl_sar.llm.config import LLMConfig
 from rl_sar.llm.directions import DIRECTIONS, parse_direction
 from rl_sar.mission import MissionConfig
-
-ROWS = (
-    ("success_rate", "success rate", "{:.2f}"),
-    ("collision_rate", "collision rate", "{:.2f}"),
-    ("timeout_rate", "timeout rate", "{:.2f}"),
-    ("exhausted_rate", "boundary reached, not found", "{:.2f}"),
-    ("median_time_to_rescue_s", "median time to rescue (s)", "{:.1f}"),
-    ("median_time_to_rescue_censored_s", "median time to rescue, not found = budget (s)", "{:.1f}"),
-    ("mean_time_to_rescue_s", "mean time to rescue (s)", "{:.1f}"),
-    ("rescues_censored", "not found (censored)", "{}"),
-    ("spl", "SPL", "{:.3f}"),
-    ("coverage_ratio", "coverage ratio", "{:.4f}"),
-    ("llm_calls", "LLM calls", "{}"),
-    ("llm_outputs", "LLM replies validated", "{}"),
-    ("llm_latency_p50_s", "LLM latency p50 (s)", "{:.2f}"),
-    ("llm_latency_p95_s", "LLM latency p95 (s)", "{:.2f}"),
-    ("hallucination_rate", "hallucination rate", "{:.3f}"),
-    ("fallbacks", "fallbacks", "{}"),
-    ("invalid_waypoints_executed", "invalid waypoints executed", "{}"),
-    ("wall_time_s", "wall time (s)", "{:.0f}"),
-)
-
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -108,7 +86,6 @@ def main() -> int:
     (out / "results.json").write_text(json.dumps({n: {k: v for k, v in m.items() if k != "per_direction"}
                                                   for n, m in columns.items()}, indent=2, default=str))
     return 0
-
 
 if __name__ == "__main__":
     sys.exit(main())

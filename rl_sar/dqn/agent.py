@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import os
 import tempfile
 from pathlib import Path
@@ -194,7 +193,3 @@ def _to_plain(value):
     if isinstance(value, (np.integer,)):
         return int(value)
     return value
-
-
-def config_dict(cfg) -> dict:
-    return dataclasses.asdict(cfg)

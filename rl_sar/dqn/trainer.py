@@ -12,10 +12,8 @@ schedule all count transitions.
 from __future__ import annotations
 
 import collections
-import dataclasses
 import json
 import logging
-import math
 import os
 import platform
 import sys

@@ -17,10 +17,9 @@ import os
 import sys
 from typing import Sequence
 
-import numpy as np
 import pybullet as p
 
-from rl_sar.env.world import VICTIM_HEIGHT_M, Obstacle, World, victim_obstacle
+from rl_sar.env.world import Obstacle, World, victim_obstacle
 
 logger = logging.getLogger(__name__)
 
@@ -161,4 +160,4 @@ def _spatial_groups(obstacles: Sequence[Obstacle], cell: float, max_shapes: int)
     return groups
 
 
-__all__ = ["Simulator", "VICTIM_HEIGHT_M"]
+__all__ = ["Simulator"]

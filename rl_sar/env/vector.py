@@ -18,7 +18,6 @@ from __future__ import annotations
 from typing import Literal, Sequence
 
 import gymnasium as gym
-import numpy as np
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
 
 from rl_sar.config import EnvConfig
@@ -84,8 +83,3 @@ def make_vector_env(
         fns = [lambda: KeepInfo(make_env(config, max_episode_steps), info_keys) for _ in range(n)]
     cls = SyncVectorEnv if mode == "sync" else AsyncVectorEnv
     return cls(fns, autoreset_mode=AutoresetMode.SAME_STEP)
-
-
-def episode_ends(terminated: np.ndarray, truncated: np.ndarray) -> np.ndarray:
-    """Indices of the sub-envs whose episode ended on this step."""
-    return np.flatnonzero(np.logical_or(terminated, truncated))

@@ -25,7 +25,6 @@ fallback passes the same validator, and every waypoint is checked once more on i
 from __future__ import annotations
 
 import logging
-import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Optional, Sequence
 
