@@ -50,7 +50,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from rl_sar.config import DQNConfig, EnvConfig, TrainConfig  # noqa: E402
 from rl_sar.dqn.schedules import exponential_epsilon  # noqa: E402
-from rl_sar.dqn.trainer import EVAL_MAX_EPISODE_STEPS, Trainer, evaluate_policy  # noqa: E402
+from rl_sar.config import MAX_EPISODE_STEPS  # noqa: E402
+from rl_sar.dqn.evaluate import evaluate_policy  # noqa: E402
+from rl_sar.dqn.trainer import Trainer  # noqa: E402
 from rl_sar.env.vector import make_env  # noqa: E402
 
 MODES = {
@@ -123,7 +125,7 @@ def run_sb3(env_cfg: EnvConfig, dqn: DQNConfig, n_envs: int, steps: int, seed: i
 
     loss, max_grad_norm = MODES[mode]
     sb3_freq, sb3_grad = sb3_train_schedule(dqn.train_freq, dqn.gradient_steps, n_envs)
-    vec = DummyVecEnv([lambda: Monitor(make_env(env_cfg, EVAL_MAX_EPISODE_STEPS)) for _ in range(n_envs)])
+    vec = DummyVecEnv([lambda: Monitor(make_env(env_cfg, MAX_EPISODE_STEPS)) for _ in range(n_envs)])
     model = make_sb3_class()(
         "MlpPolicy", vec, learning_rate=dqn.learning_rate, buffer_size=dqn.buffer_size,
         learning_starts=dqn.learning_starts, batch_size=dqn.batch_size, gamma=dqn.gamma, tau=1.0,
@@ -189,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
 
     env_cfg = EnvConfig()
     dqn = DQNConfig()
-    print(f"env: EnvConfig() defaults, {EVAL_MAX_EPISODE_STEPS}-step episodes; dqn: {dqn}")
+    print(f"env: EnvConfig() defaults, {MAX_EPISODE_STEPS}-step episodes; dqn: {dqn}")
     print(f"steps {args.steps}, seeds {args.seeds}, n_envs {args.n_envs}, validation {args.eval_episodes} episodes "
           f"over {args.eval_arenas} arenas, torch threads 1, modes {modes}", flush=True)
     rows = []

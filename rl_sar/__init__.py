@@ -7,6 +7,8 @@ __version__ = "0.1.0"
 
 from gymnasium.envs.registration import register, registry
 
+from rl_sar.config import MAX_EPISODE_STEPS
+
 ENV_ID = "rl_sar/SAR-v0"
 
 if ENV_ID not in registry:
@@ -15,5 +17,5 @@ if ENV_ID not in registry:
     register(
         id=ENV_ID,
         entry_point="rl_sar.env.sar_env:SAREnv",
-        max_episode_steps=200,
+        max_episode_steps=MAX_EPISODE_STEPS,
     )

@@ -12,6 +12,9 @@ import math
 from dataclasses import dataclass
 from typing import Literal, Optional
 
+MAX_EPISODE_STEPS = 200
+"""Step limit of a point-goal episode (training, validation, test; 20 s of flight), steps."""
+
 
 @dataclass(frozen=True)
 class EnvConfig:
@@ -49,8 +52,8 @@ class EnvConfig:
     """Physics rate, Hz."""
     action_repeat: int = 24
     """Physics steps one action is held for (the paper's action repeat), steps."""
-    action_set: Literal["xyz7", "body9"] = "xyz7"
-    """xyz7: hover, +-X, +-Y, +-Z in the world frame (paper 6.2); body9: body-frame fwd/back/left/right/up/down, yaw+-, hover (paper 2.3)."""
+    action_set: Literal["xyz7", "xy5", "body9"] = "xyz7"
+    """xyz7: hover, +-X, +-Y, +-Z in the world frame (paper 6.2); xy5: hover, +-X, +-Y (xyz7 without the altitude moves); body9: body-frame fwd/back/left/right/up/down, yaw+-, hover (paper 2.3)."""
     yaw_rate_dps: float = 90.0
     """Yaw rate of the body9 yaw actions, degrees/s."""
     n_rays: int = 36
@@ -65,6 +68,8 @@ class EnvConfig:
     """Range of start-to-goal distances drawn by a reset without options, m."""
     spawn_clearance_m: float = 0.5
     """Free space required around the drone's surface at a drawn start or goal, m."""
+    previous_action: bool = False
+    """Append the previous action, one-hot (zeros after a reset), to the observation: a memoryless greedy policy can then tell A-B-A-B from a first A."""
     distance_scale_m: float = 10.0
     """Goal distance that the observation maps to 1.0 (larger distances read 1.0), m."""
     progress_weight: float = 1.0
@@ -214,6 +219,10 @@ class TrainConfig:
     """Validation episodes per evaluation (fixed seeds, arenas training never builds), episodes."""
     eval_arenas: int = 10
     """Distinct validation arenas the validation episodes are spread over, arenas."""
+    test_episodes: int = 300
+    """Test-set episodes flown by best.pt and final.pt at the end of the run (held-out arenas nothing is selected on; 0: skip), episodes."""
+    test_arenas: int = 150
+    """Distinct test arenas the test episodes are spread over, arenas."""
     checkpoint_freq: int = 50_000
     """Write the resume checkpoint (with the replay buffer) every this many transitions, transitions."""
     vector_mode: Literal["sync", "async"] = "sync"
@@ -230,6 +239,9 @@ class TrainConfig:
     def __post_init__(self) -> None:
         _positive_int(self, "total_steps", "n_envs", "eval_freq", "eval_episodes", "eval_arenas",
                       "checkpoint_freq", "torch_threads", "log_freq")
+        if self.test_episodes < 0 or (self.test_episodes and not 0 < self.test_arenas <= self.test_episodes):
+            raise ValueError(f"need test_episodes >= 0 and 0 < test_arenas <= test_episodes, got "
+                             f"test_episodes={self.test_episodes}, test_arenas={self.test_arenas}")
         if self.eval_arenas > self.eval_episodes:
             raise ValueError(f"eval_arenas ({self.eval_arenas}) must not exceed eval_episodes "
                              f"({self.eval_episodes})")

@@ -25,8 +25,8 @@ from typing import Any, Optional, Sequence
 
 import numpy as np
 
-from rl_sar.config import EnvConfig, from_dict
-from rl_sar.dqn.agent import load_checkpoint, load_policy
+from rl_sar.config import EnvConfig
+from rl_sar.dqn.checkpoint import checkpoint_env_config, load_checkpoint, load_policy
 from rl_sar.dqn.network import NumpyGreedyPolicy
 from rl_sar.env.sar_env import SAREnv
 from rl_sar.env.world import VICTIM_RADIUS_M, World
@@ -153,7 +153,7 @@ def make_planner(kind: str, out_dir: Path, *, llm_config=None, planner_config=No
 
 def mission_env_config(checkpoint_env: dict, mission: MissionConfig) -> EnvConfig:
     """The env the checkpoint was trained in, with the goal moving on and the mission's step budget."""
-    base = from_dict(EnvConfig, checkpoint_env)
+    base = checkpoint_env_config(checkpoint_env)
     return dataclasses.replace(base, terminate_on_goal=False, max_episode_steps=mission.max_steps)
 
 

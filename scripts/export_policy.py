@@ -9,7 +9,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from rl_sar.dqn.trainer import export_policy
+from rl_sar.dqn.checkpoint import export_policy
 
 DEFAULT_OUT = Path(__file__).resolve().parent.parent / "rl_sar" / "checkpoints" / "sar_dqn.pt"
 

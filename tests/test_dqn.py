@@ -17,12 +17,13 @@ import pytest
 import torch
 
 from rl_sar.config import DQNConfig, EnvConfig, TrainConfig
-from rl_sar.dqn.agent import (CHECKPOINT_FORMAT, DQNAgent, check_shapes, load_checkpoint, load_policy,
-                              save_atomic)
+from rl_sar.dqn.agent import DQNAgent
+from rl_sar.dqn.checkpoint import CHECKPOINT_FORMAT, check_shapes, load_checkpoint, load_policy, save_atomic
 from rl_sar.dqn.network import NumpyGreedyPolicy, QNetwork
 from rl_sar.dqn.replay_buffer import Batch, ReplayBuffer
 from rl_sar.dqn.schedules import exponential_epsilon
-from rl_sar.dqn.trainer import Trainer, evaluate_policy
+from rl_sar.dqn.evaluate import evaluate_policy
+from rl_sar.dqn.trainer import Trainer
 
 EMPTY = EnvConfig(obstacle_density=0.0)
 

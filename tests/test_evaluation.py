@@ -137,7 +137,7 @@ def checkpoint(tmp_path_factory):
         return str(shipped)
     import torch
     from rl_sar.config import DQNConfig, to_dict
-    from rl_sar.dqn.agent import CHECKPOINT_FORMAT
+    from rl_sar.dqn.checkpoint import CHECKPOINT_FORMAT
     from rl_sar.dqn.network import QNetwork
     path = tmp_path_factory.mktemp("ck") / "untrained.pt"
     torch.manual_seed(0)

@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from rl_sar.config import DQNConfig, EnvConfig, to_dict
-from rl_sar.dqn.agent import CHECKPOINT_FORMAT, DQNAgent, save_atomic
+from rl_sar.dqn.agent import DQNAgent
+from rl_sar.dqn.checkpoint import CHECKPOINT_FORMAT, save_atomic
 from rl_sar.env.sar_env import SAREnv
 from rl_sar.evaluation import EvalConfig, default_checkpoint, run_evaluation
 from rl_sar.llm.config import LLMConfig, PlannerConfig

@@ -7,9 +7,9 @@ import dataclasses
 import pytest
 
 from rl_sar.config import EnvConfig, from_dict
-from rl_sar.dqn.agent import load_checkpoint, load_policy
+from rl_sar.dqn.checkpoint import load_checkpoint, load_policy
 from rl_sar.dqn.network import NumpyGreedyPolicy
-from rl_sar.dqn.trainer import evaluate_policy
+from rl_sar.dqn.evaluate import evaluate_policy
 from rl_sar.evaluation import default_checkpoint
 
 

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from rl_sar.dqn.agent import load_checkpoint, load_policy
+from rl_sar.dqn.checkpoint import load_checkpoint, load_policy
 from rl_sar.dqn.trainer import load_run_configs
 from rl_sar.train_cli import main
 

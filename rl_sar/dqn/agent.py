@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -13,9 +10,8 @@ import torch.nn.functional as F
 
 from rl_sar.config import DQNConfig
 from rl_sar.dqn.network import NumpyGreedyPolicy, QNetwork
+from rl_sar.dqn.checkpoint import check_shapes, rng_state, set_rng_state
 from rl_sar.dqn.replay_buffer import Batch
-
-CHECKPOINT_FORMAT = "rl_sar.dqn/1"
 
 
 class DQNAgent:
@@ -97,7 +93,7 @@ class DQNAgent:
             for t, s in zip(self.target_net.parameters(), self.q_net.parameters()):
                 t.copy_(s)
 
-    # --- checkpoints ------------------------------------------------------------------------------
+    # --- state for checkpoints (rl_sar/dqn/checkpoint.py writes and reads the files) ---------------
 
     def state_dict(self) -> dict[str, Any]:
         return {
@@ -105,7 +101,7 @@ class DQNAgent:
             "target_net": self.target_net.state_dict(),
             "optimizer": self.optimizer.state_dict(),
             "gradient_steps": self.gradient_steps,
-            "rng": _rng_state(self.rng),
+            "rng": rng_state(self.rng),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -114,82 +110,4 @@ class DQNAgent:
         self.target_net.load_state_dict(state["target_net"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.gradient_steps = int(state["gradient_steps"])
-        _set_rng_state(self.rng, state["rng"])
-
-
-def network_shapes(q_state: dict[str, torch.Tensor]) -> tuple[int, int, tuple[int, ...]]:
-    """(obs_dim, n_actions, hidden_sizes) of a QNetwork state dict."""
-    weights = [v for k, v in q_state.items() if k.endswith("weight")]
-    if not weights:
-        raise ValueError("not a Q-network state dict: it holds no weight tensors")
-    return int(weights[0].shape[1]), int(weights[-1].shape[0]), tuple(int(w.shape[0]) for w in weights[:-1])
-
-
-def check_shapes(q_state: dict, obs_dim: int, n_actions: int, source: str = "checkpoint") -> None:
-    """Raise if a network was trained for another observation size or action count."""
-    ck_obs, ck_act, _ = network_shapes(q_state)
-    if (ck_obs, ck_act) != (obs_dim, n_actions):
-        raise ValueError(f"{source} was trained for observation size {ck_obs} and {ck_act} actions, "
-                         f"but the env has observation size {obs_dim} and {n_actions} actions")
-
-
-def save_atomic(obj: Any, path: str | os.PathLike) -> None:
-    """torch.save to a temp file in the same directory, then rename: a kill never leaves half a file."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            torch.save(obj, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
-def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
-    """Read a checkpoint with ``weights_only=True`` (no arbitrary code from the file)."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"checkpoint not found: {path}")
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises several types for a corrupt or foreign file
-        raise ValueError(f"cannot read checkpoint {path}: {exc}") from exc
-    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
-        raise ValueError(f"{path} is not an rl_sar DQN checkpoint (format {CHECKPOINT_FORMAT!r})")
-    return ck
-
-
-def load_policy(path: str | os.PathLike, obs_dim: int | None = None, n_actions: int | None = None) -> QNetwork:
-    """The frozen Q-network of a checkpoint, checked against the env's shapes when given."""
-    ck = load_checkpoint(path)
-    q_state = ck["q_net"]
-    ck_obs, ck_act, hidden = network_shapes(q_state)
-    if obs_dim is not None and n_actions is not None:
-        check_shapes(q_state, obs_dim, n_actions, source=f"checkpoint {path}")
-    net = QNetwork(ck_obs, ck_act, hidden)
-    net.load_state_dict(q_state)
-    net.eval()
-    net.requires_grad_(False)
-    return net
-
-
-def _rng_state(rng: np.random.Generator) -> dict:
-    return _to_plain(rng.bit_generator.state)
-
-
-def _set_rng_state(rng: np.random.Generator, state: dict) -> None:
-    rng.bit_generator.state = state
-
-
-def _to_plain(value):
-    """Nested dict of ints/strs (numpy's bit generator state) for weights_only loading."""
-    if isinstance(value, dict):
-        return {k: _to_plain(v) for k, v in value.items()}
-    if isinstance(value, (np.integer,)):
-        return int(value)
-    return value
+        set_rng_state(self.rng, state["rng"])

@@ -24,76 +24,17 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 import torch
 
-from rl_sar.config import DQNConfig, EnvConfig, TrainConfig, from_dict, to_dict
-from rl_sar.dqn.agent import (CHECKPOINT_FORMAT, DQNAgent, _rng_state, _set_rng_state, load_checkpoint,
-                              save_atomic)
+from rl_sar.config import MAX_EPISODE_STEPS, DQNConfig, EnvConfig, TrainConfig, from_dict, to_dict
+from rl_sar.dqn.agent import DQNAgent
+from rl_sar.dqn.checkpoint import CHECKPOINT_FORMAT, load_checkpoint, rng_state, save_atomic, set_rng_state
+from rl_sar.dqn.evaluate import TRAIN_SEED_LIMIT, evaluate_policy, format_row, snapshot_name, test_run
 from rl_sar.dqn.replay_buffer import ReplayBuffer
 from rl_sar.dqn.schedules import exponential_epsilon
 from rl_sar.env.vector import make_env, make_vector_env
 
 logger = logging.getLogger(__name__)
 
-# Validation arenas use seeds that training never draws: training arenas come from [0, 2**30)
-# (SAREnv draws them there) and from the small seeds given to the vector env's reset.
-VALIDATION_SEED_BASE = 2**31 - 2**20
-EVAL_MAX_EPISODE_STEPS = 200
 RESUME_FILE = "resume.pt"
-
-
-# --------------------------------------------------------------------------------------------------
-# Evaluation on a fixed validation set
-# --------------------------------------------------------------------------------------------------
-
-def evaluate_policy(policy: Callable[[np.ndarray], np.ndarray], env_config: EnvConfig, episodes: int,
-                    arenas: int, seed_base: int = VALIDATION_SEED_BASE, env=None,
-                    envs: Optional[Sequence] = None) -> dict[str, Any]:
-    """Greedy rollouts on a fixed set of episodes: the same arenas, starts and goals every call.
-
-    Episodes are spread over ``arenas`` arenas (seeds ``seed_base + k``); in
-    each, the first reset gets the arena's seed and later resets continue its
-    rng, so the set is fixed. Outcomes are counted once per episode, on its
-    last step (the public code counted success per step and reported 0.0).
-    ``envs``: one env per arena, kept between calls so that no arena is rebuilt
-    (an env resets a seed it already holds without building it again).
-    """
-    own_env = env is None and envs is None
-    if own_env:
-        env = make_env(env_config, EVAL_MAX_EPISODE_STEPS)
-    per_arena = [episodes // arenas + (1 if k < episodes % arenas else 0) for k in range(arenas)]
-    returns, lengths, reasons = [], [], collections.Counter()
-    action_counts = np.zeros((env or envs[0]).action_space.n, dtype=np.int64)
-    try:
-        for k, n_ep in enumerate(per_arena):
-            if envs is not None:
-                env = envs[k]
-            for e in range(n_ep):
-                obs, _ = env.reset(seed=seed_base + k) if e == 0 else env.reset()
-                ep_return, ep_len, done = 0.0, 0, False
-                while not done:
-                    action = int(policy(obs[None])[0])
-                    action_counts[action] += 1
-                    obs, reward, terminated, truncated, info = env.step(action)
-                    ep_return += reward
-                    ep_len += 1
-                    done = terminated or truncated
-                returns.append(ep_return)
-                lengths.append(ep_len)
-                reasons[info["termination_reason"]] += 1
-    finally:
-        if own_env:
-            env.close()
-    n = len(returns)
-    return {
-        "mean_reward": float(np.mean(returns)),
-        "mean_ep_length": float(np.mean(lengths)),
-        "success_rate": reasons["success"] / n,
-        "collision_rate": reasons["collision"] / n,
-        "timeout_rate": reasons["timeout"] / n,
-        "out_of_bounds_rate": reasons["out_of_bounds"] / n,
-        "hover_fraction": float(action_counts[0] / max(1, action_counts.sum())),
-        "action_histogram": action_counts.tolist(),
-        "episodes": n,
-    }
 
 
 # --------------------------------------------------------------------------------------------------
@@ -114,13 +55,13 @@ class Trainer:
         self.buffer_rng = np.random.default_rng(seeds[1])
         torch.manual_seed(train_config.seed)
         self.vec = make_vector_env(train_config.n_envs, env_config, mode=train_config.vector_mode,
-                                   max_episode_steps=EVAL_MAX_EPISODE_STEPS, info_keys=("termination_reason",))
+                                   max_episode_steps=MAX_EPISODE_STEPS, info_keys=("termination_reason",))
         obs_dim = int(np.prod(self.vec.single_observation_space.shape))
         n_actions = int(self.vec.single_action_space.n)
         self.agent = DQNAgent(obs_dim, n_actions, dqn_config, self.agent_rng, device=train_config.device)
         self.buffer = ReplayBuffer(dqn_config.buffer_size, obs_dim, self.buffer_rng)
         # One env per validation arena: each is built once, not at every evaluation.
-        self.eval_envs = [make_env(env_config, EVAL_MAX_EPISODE_STEPS) for _ in range(train_config.eval_arenas)]
+        self.eval_envs = [make_env(env_config, MAX_EPISODE_STEPS) for _ in range(train_config.eval_arenas)]
         self.step = 0
         self.episodes = 0
         self.best: dict[str, Any] | None = None
@@ -153,7 +94,7 @@ class Trainer:
             "dqn_config": to_dict(self.dqn_config),
             "train_config": to_dict(self.cfg),
             "torch_rng": torch.get_rng_state(),
-            "buffer_rng": _rng_state(self.buffer_rng),
+            "buffer_rng": rng_state(self.buffer_rng),
             "best": self.best,
             "last_eval": self.last_eval,
             "recent": {"returns": list(self.recent_returns), "lengths": list(self.recent_lengths),
@@ -168,7 +109,7 @@ class Trainer:
         self.agent.load_state_dict(ck)
         if "replay_buffer" in ck:
             self.buffer.load_state_dict(ck["replay_buffer"])
-        _set_rng_state(self.buffer_rng, ck["buffer_rng"])
+        set_rng_state(self.buffer_rng, ck["buffer_rng"])
         torch.set_rng_state(ck["torch_rng"])
         self.step = int(ck["step"])
         self.episodes = int(ck["episodes"])
@@ -209,8 +150,9 @@ class Trainer:
 
         n_envs = cfg.n_envs
         # A resumed run restarts its episodes; the seed depends on the step so arenas differ from the start's.
-        env_seed = cfg.seed * 1000 if not resume else int(np.random.SeedSequence([cfg.seed, self.step])
-                                                          .generate_state(1)[0] % 2**30)
+        # Both stay below TRAIN_SEED_LIMIT, under the validation and test arenas' seeds.
+        env_seed = (cfg.seed * 1000) % (TRAIN_SEED_LIMIT - n_envs) if not resume else int(
+            np.random.SeedSequence([cfg.seed, self.step]).generate_state(1)[0] % (TRAIN_SEED_LIMIT - n_envs))
         obs, _ = self.vec.reset(seed=env_seed)
         overlap = cfg.vector_mode == "async"
 
@@ -295,11 +237,25 @@ class Trainer:
                 if self.step // cfg.checkpoint_freq > prev // cfg.checkpoint_freq or final:
                     save_atomic(self._checkpoint(with_buffer=True), resume_path)
             save_atomic(self._checkpoint(with_buffer=False), self.ckpt_dir / "final.pt")
+            train_wall_s = time.perf_counter() - t_start
+            test_rows = self._test(writer)
         finally:
             bar.close()
             writer.close()
-        return {"step": self.step, "best": self.best, "last_eval": self.last_eval,
-                "wall_time_s": time.perf_counter() - t_start}
+        return {"step": self.step, "best": self.best, "last_eval": self.last_eval, "test": test_rows,
+                "wall_time_s": train_wall_s, "test_wall_s": time.perf_counter() - t_start - train_wall_s}
+
+    def _test(self, writer) -> list[dict]:
+        """best.pt and final.pt on the test set (held-out arenas); rows appended to test.jsonl."""
+        if not self.cfg.test_episodes:
+            return []
+        rows = test_run(self.run_dir, snapshots=False, episodes=self.cfg.test_episodes,
+                        arenas=self.cfg.test_arenas)
+        for row in rows:
+            for key in ("success_rate", "collision_rate", "timeout_rate"):
+                writer.add_scalar(f"test/{row['checkpoint']}_{key}", row[key], row["step"])
+            logger.info("test set: %s", format_row(row))
+        return rows
 
     def _evaluate(self, writer, eval_path: Path, epsilon: float, wall_s: float) -> None:
         cfg = self.cfg
@@ -315,6 +271,11 @@ class Trainer:
             writer.add_scalar(f"eval/{key}", metrics[key], self.step)
         writer.flush()
         self.last_eval = record
+        # A small policy snapshot per validation: the test-set learning curve is measured on these later
+        # (python -m rl_sar.dqn.evaluate RUN_DIR --snapshots), not here, to keep training fast.
+        save_atomic({"format": CHECKPOINT_FORMAT, "q_net": self.agent.q_net.state_dict(), "step": self.step,
+                     "env_config": to_dict(self.env_config), "dqn_config": to_dict(self.dqn_config), "eval": record},
+                    self.ckpt_dir / f"{snapshot_name(self.step)}.pt")
         key = (record["success_rate"], record["mean_reward"])
         if self.best is None or key > (self.best["success_rate"], self.best["mean_reward"]):
             self.best = record
@@ -361,13 +322,3 @@ def load_run_configs(run_dir: str | os.PathLike) -> tuple[EnvConfig, DQNConfig, 
         raise FileNotFoundError(f"no config.json in {run_dir}: is it a run directory?")
     data = json.loads(path.read_text())
     return from_dict(EnvConfig, data["env"]), from_dict(DQNConfig, data["dqn"]), from_dict(TrainConfig, data["train"])
-
-
-def export_policy(checkpoint: str | os.PathLike, out: str | os.PathLike) -> dict:
-    """Write a small file with only what evaluation needs: the Q-network, the configs, the validation figures."""
-    ck = load_checkpoint(checkpoint)
-    small = {"format": CHECKPOINT_FORMAT, "q_net": ck["q_net"], "step": ck["step"],
-             "env_config": ck["env_config"], "dqn_config": ck["dqn_config"], "eval": ck.get("eval"),
-             "source": str(checkpoint)}
-    save_atomic(small, out)
-    return small

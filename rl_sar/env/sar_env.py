@@ -25,6 +25,10 @@ BODY9_ACTIONS = ("forward", "back", "right", "left", "up", "down", "yaw+", "yaw-
 _BODY9_VEL = np.array([[1, 0, 0], [-1, 0, 0], [0, -1, 0], [0, 1, 0], [0, 0, 1], [0, 0, -1],
                        [0, 0, 0], [0, 0, 0], [0, 0, 0]], float)
 _BODY9_YAW = np.array([0, 0, 0, 0, 0, 0, 1, -1, 0], float)
+# xy5 is xyz7 without +-Z: in this arena every obstacle lies below or above the altitude band, so an
+# altitude move never changes what the drone can touch or see.
+XY5_ACTIONS = XYZ7_ACTIONS[:5]
+_XY5_VEL = _XYZ7_VEL[:5]
 
 TERMINATION_REASONS = ("success", "collision", "out_of_bounds", "timeout")
 
@@ -108,10 +112,11 @@ class SAREnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
-        n_actions = 7 if cfg.action_set == "xyz7" else 9
+        n_actions = {"xyz7": 7, "xy5": 5, "body9": 9}[cfg.action_set]
         self.action_space = spaces.Discrete(n_actions)
-        low = np.concatenate([np.zeros(cfg.n_rays + 1), [-1.0]]).astype(np.float32)
-        high = np.ones(cfg.n_rays + 2, dtype=np.float32)
+        self._n_prev = n_actions if cfg.previous_action else 0
+        low = np.concatenate([np.zeros(cfg.n_rays + 1), [-1.0], np.zeros(self._n_prev)]).astype(np.float32)
+        high = np.ones(cfg.n_rays + 2 + self._n_prev, dtype=np.float32)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.sim = Simulator(cfg.drone_radius_m, cfg.drone_mass_kg, gui=(render_mode == "human"))
         self.lidar = Lidar(self.sim.client, cfg.n_rays, cfg.lidar_range_m, cfg.drone_radius_m + 0.01)
@@ -129,7 +134,8 @@ class SAREnv(gym.Env):
         self._lidar = np.full(cfg.n_rays, cfg.lidar_range_m)
         self._steps = 0
         self._done = True
-        self._vel = _XYZ7_VEL * cfg.speed_mps if cfg.action_set == "xyz7" else _BODY9_VEL * cfg.speed_mps
+        self._vel = {"xyz7": _XYZ7_VEL, "xy5": _XY5_VEL, "body9": _BODY9_VEL}[cfg.action_set] * cfg.speed_mps
+        self._prev_action = -1  # none yet: the one-hot part of the observation is all zeros
         self._limit_r = cfg.half_size_m - cfg.drone_radius_m
 
     # --- arena -----------------------------------------------------------------------------------
@@ -209,6 +215,7 @@ class SAREnv(gym.Env):
         self._goal = goal.copy()
         self._prev_dist = _norm(self._goal_delta())
         self._steps = 0
+        self._prev_action = -1
         self._done = False
         self._limit = cfg.max_episode_steps or _registered_limit(self.spec)
         self.sim.move_drone(self._pos, self._yaw)
@@ -225,7 +232,8 @@ class SAREnv(gym.Env):
         cfg = self.config
         a = int(action)
         dt = cfg.dt
-        if cfg.action_set == "xyz7":
+        self._prev_action = a
+        if cfg.action_set != "body9":
             vel = self._vel[a]
         else:
             c, s = math.cos(self._yaw), math.sin(self._yaw)
@@ -343,10 +351,12 @@ class SAREnv(gym.Env):
         delta = self._goal_delta()
         dist = math.sqrt(float(delta @ delta))
         bearing = _wrap(math.atan2(delta[1], delta[0]) - self._yaw)
-        obs = np.empty(cfg.n_rays + 2, dtype=np.float32)
+        obs = np.zeros(cfg.n_rays + 2 + self._n_prev, dtype=np.float32)
         obs[:cfg.n_rays] = self._lidar / cfg.lidar_range_m
         obs[cfg.n_rays] = min(dist / cfg.distance_scale_m, 1.0)
         obs[cfg.n_rays + 1] = bearing / math.pi
+        if self._n_prev and self._prev_action >= 0:
+            obs[cfg.n_rays + 2 + self._prev_action] = 1.0
         return obs
 
     def _info(self) -> dict[str, Any]:

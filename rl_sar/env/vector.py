@@ -20,10 +20,8 @@ from typing import Literal, Sequence
 import gymnasium as gym
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
 
-from rl_sar.config import EnvConfig
+from rl_sar.config import MAX_EPISODE_STEPS, EnvConfig
 from rl_sar.env.sar_env import SAREnv
-
-DEFAULT_MAX_EPISODE_STEPS = 200
 
 
 def make_env(config: EnvConfig | None = None, max_episode_steps: int | None = None) -> SAREnv:
@@ -31,7 +29,7 @@ def make_env(config: EnvConfig | None = None, max_episode_steps: int | None = No
     cfg = config or EnvConfig()
     if cfg.max_episode_steps is None:
         import dataclasses
-        cfg = dataclasses.replace(cfg, max_episode_steps=max_episode_steps or DEFAULT_MAX_EPISODE_STEPS)
+        cfg = dataclasses.replace(cfg, max_episode_steps=max_episode_steps or MAX_EPISODE_STEPS)
     return SAREnv(cfg)
 
 

@@ -1,0 +1,142 @@
+"""Checkpoint files: atomic writes, safe reads, shape checks, RNG state, a small export for evaluation.
+
+A checkpoint is a plain dict of tensors, numbers and strings (so that
+``torch.load(..., weights_only=True)`` reads it without running code from the
+file). Its keys:
+
+- ``format``: ``CHECKPOINT_FORMAT``; anything else is refused.
+- ``q_net`` (and in training checkpoints ``target_net``, ``optimizer``): state dicts.
+- ``step``, ``episodes``, ``gradient_steps``: counters.
+- ``env_config``, ``dqn_config``, ``train_config``: the configs as dicts.
+- ``rng``, ``buffer_rng``, ``torch_rng``: the generators, so a resumed run draws what it would have.
+- ``replay_buffer`` (``resume.pt`` only), ``eval`` (the validation figures of a ``best.pt``).
+
+Observation layout: ``env_config`` says which observation the network was
+trained on. Checkpoints written before the previous-action option existed
+lack that field; :func:`checkpoint_env_config`
+fills them with the values those checkpoints were trained with (no previous
+action), not with today's defaults.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from rl_sar.config import EnvConfig, from_dict
+from rl_sar.dqn.network import QNetwork
+
+CHECKPOINT_FORMAT = "rl_sar.dqn/1"
+
+# EnvConfig fields added after the first checkpoints shipped, with the value those checkpoints
+# were trained with. Without this an old 38-d policy would be flown with a longer observation.
+LEGACY_ENV_FIELDS = {"previous_action": False}
+
+
+def network_shapes(q_state: dict[str, torch.Tensor]) -> tuple[int, int, tuple[int, ...]]:
+    """(obs_dim, n_actions, hidden_sizes) of a QNetwork state dict."""
+    weights = [v for k, v in q_state.items() if k.endswith("weight")]
+    if not weights:
+        raise ValueError("not a Q-network state dict: it holds no weight tensors")
+    return int(weights[0].shape[1]), int(weights[-1].shape[0]), tuple(int(w.shape[0]) for w in weights[:-1])
+
+
+def check_shapes(q_state: dict, obs_dim: int, n_actions: int, source: str = "checkpoint") -> None:
+    """Raise if a network was trained for another observation size or action count."""
+    ck_obs, ck_act, _ = network_shapes(q_state)
+    if (ck_obs, ck_act) != (obs_dim, n_actions):
+        raise ValueError(f"{source} was trained for observation size {ck_obs} and {ck_act} actions, "
+                         f"but the env has observation size {obs_dim} and {n_actions} actions")
+
+
+def save_atomic(obj: Any, path: str | os.PathLike) -> None:
+    """torch.save to a temp file in the same directory, then rename: a kill never leaves half a file."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            torch.save(obj, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
+    """Read a checkpoint with ``weights_only=True`` (no arbitrary code from the file)."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"checkpoint {path} is a directory, not a checkpoint file")
+    if not path.is_file():
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    if path.stat().st_size == 0:
+        raise ValueError(f"cannot read checkpoint {path}: the file is empty")
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises several types for a corrupt or foreign file
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"cannot read checkpoint {path}: not a torch checkpoint or damaged ({reason})") from exc
+    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
+        raise ValueError(f"{path} is not an rl_sar DQN checkpoint (format {CHECKPOINT_FORMAT!r})")
+    return ck
+
+
+def checkpoint_env_config(env_config: dict[str, Any]) -> EnvConfig:
+    """The EnvConfig of a checkpoint's ``env_config`` dict (older checkpoints: the observation they had)."""
+    data = dict(env_config)
+    for name, legacy in LEGACY_ENV_FIELDS.items():
+        data.setdefault(name, legacy)
+    return from_dict(EnvConfig, data)
+
+
+def load_policy(path: str | os.PathLike, obs_dim: int | None = None, n_actions: int | None = None) -> QNetwork:
+    """The frozen Q-network of a checkpoint, checked against the env's shapes when given."""
+    ck = load_checkpoint(path)
+    q_state = ck["q_net"]
+    ck_obs, ck_act, hidden = network_shapes(q_state)
+    if obs_dim is not None and n_actions is not None:
+        check_shapes(q_state, obs_dim, n_actions, source=f"checkpoint {path}")
+    net = QNetwork(ck_obs, ck_act, hidden)
+    net.load_state_dict(q_state)
+    net.eval()
+    net.requires_grad_(False)
+    return net
+
+
+def export_policy(checkpoint: str | os.PathLike, out: str | os.PathLike) -> dict:
+    """Write a small file with only what evaluation needs: the Q-network, the configs, the validation figures."""
+    ck = load_checkpoint(checkpoint)
+    small = {"format": CHECKPOINT_FORMAT, "q_net": ck["q_net"], "step": ck["step"],
+             "env_config": ck["env_config"], "dqn_config": ck["dqn_config"], "eval": ck.get("eval"),
+             "source": str(checkpoint)}
+    for key in ("test", "train_config"):
+        if key in ck:
+            small[key] = ck[key]
+    save_atomic(small, out)
+    return small
+
+
+def rng_state(rng: np.random.Generator) -> dict:
+    """numpy's bit generator state as nested dicts of ints and strings (readable with weights_only)."""
+    return _to_plain(rng.bit_generator.state)
+
+
+def set_rng_state(rng: np.random.Generator, state: dict) -> None:
+    rng.bit_generator.state = state
+
+
+def _to_plain(value):
+    if isinstance(value, dict):
+        return {k: _to_plain(v) for k, v in value.items()}
+    if isinstance(value, np.integer):
+        return int(value)
+    return value
