@@ -181,6 +181,8 @@ class DQNConfig:
     """Pick a' with the online network and score it with the target network (van Hasselt 2016)."""
     max_grad_norm: float = 10.0
     """Clip the gradient norm to this value (0: no clipping, as the paper; 10 as SB3), 1."""
+    update: Literal["explicit", "autograd"] = "explicit"
+    """How the gradient is computed: explicit (the MLP's backward pass by hand, several times faster on a CPU) or autograd (the readable reference); the same gradient to float32 precision."""
 
     def __post_init__(self) -> None:
         if not self.hidden_sizes or any(h <= 0 for h in self.hidden_sizes):

@@ -115,12 +115,25 @@ def test_gradient_steps_lower_the_loss_on_a_fixed_batch():
     assert agent.gradient_steps == 21
 
 
-def test_grad_norm_clipping_bounds_the_step():
+class _FlatSGD:
+    """theta <- theta - g on the explicit update's flat parameter vector."""
+
+    def __init__(self, flat):
+        self.flat = flat
+
+    def step(self, grad):
+        self.flat.sub_(grad)
+
+
+@pytest.mark.parametrize("update", ["autograd", "explicit"])
+def test_grad_norm_clipping_bounds_the_step(update):
     batch = _batch()
     grads = {}
     for clip in (0.0, 0.1):
-        agent = _hand_agent(gamma=GAMMA, max_grad_norm=clip, loss="mse")
-        agent.optimizer = torch.optim.SGD(agent.q_net.parameters(), lr=1.0)  # step = -gradient, readable
+        agent = _hand_agent(gamma=GAMMA, max_grad_norm=clip, loss="mse", update=update)
+        # step = -gradient, readable
+        agent.optimizer = (torch.optim.SGD(agent.q_net.parameters(), lr=1.0) if update == "autograd"
+                           else _FlatSGD(agent._flat))
         w0 = [p.detach().clone() for p in agent.q_net.parameters()]
         agent.update(batch)
         step = torch.cat([(p.detach() - w).flatten() for p, w in zip(agent.q_net.parameters(), w0)])

@@ -10,6 +10,7 @@ import torch.nn.functional as F
 
 from rl_sar.config import DQNConfig
 from rl_sar.dqn.network import NumpyGreedyPolicy, QNetwork
+from rl_sar.dqn import explicit_grad
 from rl_sar.dqn.checkpoint import check_shapes, rng_state, set_rng_state
 from rl_sar.dqn.replay_buffer import Batch
 
@@ -26,10 +27,22 @@ class DQNAgent:
         self.q_net = QNetwork(obs_dim, n_actions, config.hidden_sizes).to(self.device)
         self.target_net = QNetwork(obs_dim, n_actions, config.hidden_sizes).to(self.device)
         self.target_net.requires_grad_(False)
+        self._params = list(self.q_net.parameters())
+        if config.update == "explicit":
+            # The hand-written step (explicit_grad.py) keeps theta, theta^- and the gradient as flat vectors
+            # whose slices are the layers' weights: clip, Adam and the target copy are then one tensor each.
+            self._flat = explicit_grad.flatten_parameters(self.q_net)
+            self._flat_target = explicit_grad.flatten_parameters(self.target_net)
+            self._flat_grad = torch.zeros_like(self._flat)
+            self._grad_views = explicit_grad.views_like(self.q_net, self._flat_grad)
+            self._layers = explicit_grad.linear_layers(self.q_net)
+            self._target_layers = explicit_grad.linear_layers(self.target_net)
+            self.optimizer = explicit_grad.FlatAdam(self._flat, lr=config.learning_rate)
+        else:
+            # fused Adam runs the whole update in one kernel: measured about 3x cheaper on a CPU than the
+            # per-tensor loop (182 us against 556 us a step for this network). Same algorithm.
+            self.optimizer = torch.optim.Adam(self._params, lr=config.learning_rate, fused=True)
         self.sync_target()
-        # fused Adam runs the whole update in one kernel: ~3x cheaper on a CPU than the per-tensor loop
-        # (shared/perf-baseline.md section 5). Same algorithm as the paper's Adam step.
-        self.optimizer = torch.optim.Adam(self.q_net.parameters(), lr=config.learning_rate, fused=True)
         self._numpy_policy = NumpyGreedyPolicy(self.q_net) if self.device.type == "cpu" else None
         self.gradient_steps = 0
 
@@ -67,7 +80,11 @@ class DQNAgent:
             return batch.rewards + gamma * (1.0 - batch.terminated) * next_q
 
     def loss(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
-        """L(theta) = E[(y - Q_theta(s, a))^2] (paper 4.2), or SB3's Huber loss as an option."""
+        """L(theta) = E[huber(y - Q_theta(s, a))] (SB3's loss, the default), or E[(y - Q_theta(s, a))^2] (paper 4.2).
+
+        The one departure from the paper's squared error: with it the greedy policy was measured to
+        learn worse here (README, "Choices"); ``loss="mse"`` restores it.
+        """
         y = self.td_target(batch)
         q_sa = self.q_net(batch.obs).gather(1, batch.actions.unsqueeze(1)).squeeze(1)
         if self.config.loss == "mse":
@@ -78,18 +95,46 @@ class DQNAgent:
 
     def update(self, batch: Batch) -> dict[str, float]:
         """One step theta <- theta - alpha * grad L(theta) (paper 4.3, with Adam)."""
-        loss, q_sa = self.loss(batch)
-        self.optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        if self.config.max_grad_norm > 0:
-            torch.nn.utils.clip_grad_norm_(self.q_net.parameters(), self.config.max_grad_norm)
-        self.optimizer.step()
+        if self.config.update == "explicit":
+            loss, q_sa = self._explicit_gradients(batch)
+            self.optimizer.step(self._flat_grad)
+        else:
+            loss, q_sa = self.loss(batch)
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            if self.config.max_grad_norm > 0:
+                torch.nn.utils.clip_grad_norm_(self._params, self.config.max_grad_norm)
+            self.optimizer.step()
         self.gradient_steps += 1
         return {"loss": float(loss.detach()), "q_mean": float(q_sa.detach().mean())}
+
+    def _explicit_gradients(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """The same gradient as :meth:`loss` + ``backward()`` + clipping, by hand (explicit_grad.py)."""
+        cfg = self.config
+        with torch.no_grad():
+            next_q = explicit_grad.q_values(self._target_layers, batch.next_obs)
+            if cfg.double_dqn:
+                next_a = explicit_grad.q_values(self._layers, batch.next_obs).argmax(dim=1, keepdim=True)
+                next_best = next_q.gather(1, next_a).squeeze(1)
+            else:
+                next_best = next_q.amax(dim=1)
+            y = batch.rewards + cfg.gamma * (1.0 - batch.terminated) * next_best
+            acts = explicit_grad.forward(self._layers, batch.obs)
+            a = batch.actions.unsqueeze(1)
+            q_sa = acts[-1].gather(1, a).squeeze(1)
+            loss, grad_q_sa = explicit_grad.td_loss_grad(q_sa, y, cfg.loss)
+            grad_q = torch.zeros_like(acts[-1]).scatter_(1, a, grad_q_sa.unsqueeze(1))
+            explicit_grad.backward(self._layers, acts, grad_q, out=self._grad_views)
+            if cfg.max_grad_norm > 0:
+                explicit_grad.clip_grad_norm(self._flat_grad, cfg.max_grad_norm)
+        return loss, q_sa
 
     def sync_target(self) -> None:
         """theta^- <- theta (paper 4.3). In-place copies: ten times cheaper than load_state_dict."""
         with torch.no_grad():
+            if self.config.update == "explicit":
+                self._flat_target.copy_(self._flat)
+                return
             for t, s in zip(self.target_net.parameters(), self.q_net.parameters()):
                 t.copy_(s)
 
@@ -97,8 +142,10 @@ class DQNAgent:
 
     def state_dict(self) -> dict[str, Any]:
         return {
-            "q_net": self.q_net.state_dict(),
-            "target_net": self.target_net.state_dict(),
+            # clones: the explicit update's parameters are views of one flat tensor, which torch.save
+            # would otherwise write whole under every name
+            "q_net": {k: v.clone() for k, v in self.q_net.state_dict().items()},
+            "target_net": {k: v.clone() for k, v in self.target_net.state_dict().items()},
             "optimizer": self.optimizer.state_dict(),
             "gradient_steps": self.gradient_steps,
             "rng": rng_state(self.rng),

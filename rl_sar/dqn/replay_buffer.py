@@ -22,19 +22,26 @@ class Batch(NamedTuple):
 
 
 class ReplayBuffer:
-    """A ring buffer of ``capacity`` transitions; the newest overwrite the oldest."""
+    """A ring buffer of ``capacity`` transitions; the newest overwrite the oldest.
+
+    Layout: one float32 row per transition, ``[obs | next_obs | action | reward | terminated]``,
+    so that a batch is one fancy-indexing gather of ``batch_size`` rows and the
+    batch tensors are views of it (five gathers and five conversions cost
+    several times more at these sizes). Actions are small integers, exact in float32.
+    """
 
     def __init__(self, capacity: int, obs_dim: int, rng: np.random.Generator) -> None:
         if capacity <= 0:
             raise ValueError(f"capacity must be > 0, got {capacity}")
         self.capacity = int(capacity)
-        self.obs_dim = int(obs_dim)
+        self.obs_dim = d = int(obs_dim)
         self.rng = rng
-        self.obs = np.zeros((capacity, obs_dim), dtype=np.float32)
-        self.next_obs = np.zeros((capacity, obs_dim), dtype=np.float32)
-        self.actions = np.zeros(capacity, dtype=np.int64)
-        self.rewards = np.zeros(capacity, dtype=np.float32)
-        self.terminated = np.zeros(capacity, dtype=np.float32)
+        self.data = np.zeros((capacity, 2 * d + 3), dtype=np.float32)
+        self.obs = self.data[:, :d]
+        self.next_obs = self.data[:, d:2 * d]
+        self.actions = self.data[:, 2 * d]
+        self.rewards = self.data[:, 2 * d + 1]
+        self.terminated = self.data[:, 2 * d + 2]
         self.pos = 0
         self.size = 0
 
@@ -59,13 +66,10 @@ class ReplayBuffer:
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
         idx = self.rng.integers(0, self.size, size=batch_size)
-        return Batch(
-            obs=torch.from_numpy(self.obs[idx]),
-            actions=torch.from_numpy(self.actions[idx]),
-            rewards=torch.from_numpy(self.rewards[idx]),
-            next_obs=torch.from_numpy(self.next_obs[idx]),
-            terminated=torch.from_numpy(self.terminated[idx]),
-        )
+        rows = torch.from_numpy(self.data[idx])
+        d = self.obs_dim
+        return Batch(obs=rows[:, :d], actions=rows[:, 2 * d].long(), rewards=rows[:, 2 * d + 1],
+                     next_obs=rows[:, d:2 * d], terminated=rows[:, 2 * d + 2])
 
     # --- resume ------------------------------------------------------------------------------------
 
@@ -76,7 +80,7 @@ class ReplayBuffer:
             "capacity": self.capacity, "obs_dim": self.obs_dim, "pos": self.pos, "size": n,
             "obs": torch.from_numpy(self.obs[:n].copy()),
             "next_obs": torch.from_numpy(self.next_obs[:n].copy()),
-            "actions": torch.from_numpy(self.actions[:n].copy()),
+            "actions": torch.from_numpy(self.actions[:n].astype(np.int64)),
             "rewards": torch.from_numpy(self.rewards[:n].copy()),
             "terminated": torch.from_numpy(self.terminated[:n].copy()),
         }
