@@ -227,8 +227,8 @@ class TrainConfig:
     """Distinct test arenas the test episodes are spread over, arenas."""
     checkpoint_freq: int = 50_000
     """Write the resume checkpoint (with the replay buffer) every this many transitions, transitions."""
-    vector_mode: Literal["sync", "async"] = "sync"
-    """gymnasium.vector implementation: sync (one process, measured faster here) or async."""
+    vector_mode: Literal["worker", "sync", "async"] = "worker"
+    """Vector env: worker (the envs step in a worker process while the learner learns: both cores at work), sync (gymnasium's SyncVectorEnv, one process) or async (gymnasium's AsyncVectorEnv, a process per env)."""
     device: str = "cpu"
     """torch device of the networks."""
     torch_threads: int = 1

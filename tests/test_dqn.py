@@ -173,7 +173,7 @@ def test_target_network_equals_online_after_sync_and_not_between():
 def _tiny_trainer(tmp_path, env_cfg=EMPTY, n_envs=2, total_steps=200, **dqn_kwargs) -> Trainer:
     dqn = DQNConfig(**{"buffer_size": 1000, "batch_size": 16, "learning_starts": 100, **dqn_kwargs})
     train = TrainConfig(total_steps=total_steps, n_envs=n_envs, seed=3, eval_freq=10_000, eval_episodes=1,
-                        eval_arenas=1, checkpoint_freq=10_000, progress_bar=False, log_freq=100)
+                        eval_arenas=1, checkpoint_freq=10_000, progress_bar=False, log_freq=100, test_episodes=0)
     return Trainer(dataclasses.replace(env_cfg, max_episode_steps=20), dqn, train, tmp_path / "run")
 
 
@@ -275,14 +275,14 @@ def test_trainer_stores_truncated_transitions_as_non_terminal_with_the_real_fina
     env_cfg = EnvConfig(obstacle_density=0.0, arena_size_m=6.0, goal_distance_m=(1.5, 3.0))
     trainer = _tiny_trainer(tmp_path, env_cfg=env_cfg, n_envs=2, total_steps=400, learning_starts=10_000)
     steps = []
-    vec_step = trainer.vec.step
+    vec_step_wait = trainer.vec.step_wait  # the worker vector env's step() ends in step_wait() too
 
-    def recording_step(actions):
-        out = vec_step(actions)
+    def recording_step_wait():
+        out = vec_step_wait()
         steps.append(out)
         return out
 
-    trainer.vec.step = recording_step
+    trainer.vec.step_wait = recording_step_wait
     try:
         trainer.run()
     finally:

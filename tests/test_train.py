@@ -43,7 +43,7 @@ def _eval_lines(run_dir: Path) -> list[dict]:
 def smoke_run(tmp_path_factory) -> Path:
     run_dir = tmp_path_factory.mktemp("smoke") / "run"
     proc = _train("--total-steps", "3000", "--eval-freq", "1500", "--eval-episodes", "4", "--eval-arenas", "1",
-                  "--learning-starts", "500", "--run-dir", str(run_dir))
+                  "--learning-starts", "500", "--test-episodes", "6", "--test-arenas", "3", "--run-dir", str(run_dir))
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert f"run directory: {run_dir}" in proc.stdout
     return run_dir
@@ -70,6 +70,20 @@ def test_smoke_run_writes_config_evals_and_checkpoints(smoke_run):
     assert best["eval"] in evals
     net = load_policy(run_dir / "checkpoints" / "best.pt", obs_dim=38, n_actions=7)
     assert net.obs_dim == 38 and net.n_actions == 7
+    # a policy snapshot per validation, for the test-set learning curve
+    snaps = sorted(p.name for p in (run_dir / "checkpoints").glob("step_*.pt"))
+    assert snaps == ["step_00001500.pt", "step_00003000.pt"]
+
+
+def test_smoke_run_ends_with_best_and_final_on_the_test_set(smoke_run):
+    rows = [json.loads(line) for line in (smoke_run / "test.jsonl").read_text().splitlines()]
+    assert sorted(r["checkpoint"] for r in rows) == ["best", "final"]
+    for r in rows:
+        assert (r["episodes"], r["arenas"]) == (6, 3)
+        assert r["success_rate"] + r["collision_rate"] + r["timeout_rate"] + r["out_of_bounds_rate"] == pytest.approx(1)
+        lo, hi = r["success_ci95"]
+        assert 0.0 <= lo <= r["success_rate"] <= hi <= 1.0
+    assert {r["checkpoint"]: r["step"] for r in rows}["final"] == 3000
 
 
 def test_smoke_run_writes_tensorboard_scalars_and_hyperparameters(smoke_run):
@@ -97,7 +111,7 @@ def test_resume_after_a_kill_continues_from_the_checkpoint(tmp_path):
     total = 6000
     args = ["--total-steps", str(total), "--checkpoint-freq", "1000", "--eval-freq", "1000", "--eval-episodes", "2",
             "--eval-arenas", "1", "--learning-starts", "500", "--obstacle-density", "0", "--max-episode-steps",
-            "60", "--run-dir", str(run_dir)]
+            "60", "--test-episodes", "2", "--test-arenas", "1", "--run-dir", str(run_dir)]
     resume_ck = run_dir / "checkpoints" / "resume.pt"
     proc = subprocess.Popen([sys.executable, str(TRAIN_PY), *args, "--progress-bar", "false"], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)

@@ -154,7 +154,7 @@ class Trainer:
         env_seed = (cfg.seed * 1000) % (TRAIN_SEED_LIMIT - n_envs) if not resume else int(
             np.random.SeedSequence([cfg.seed, self.step]).generate_state(1)[0] % (TRAIN_SEED_LIMIT - n_envs))
         obs, _ = self.vec.reset(seed=env_seed)
-        overlap = cfg.vector_mode == "async"
+        overlap = cfg.vector_mode in ("async", "worker")
 
         def learn(before: int, after: int) -> None:
             """The gradient steps due between transition counts ``before`` and ``after``."""
@@ -176,14 +176,16 @@ class Trainer:
                 epsilon = exponential_epsilon(self.step, dcfg.eps_start, dcfg.eps_min, dcfg.eps_decay)
                 actions = self.agent.act(obs, epsilon)
                 prev = self.step
+                # The gradient steps due at this vector step learn from the buffer as it was before the
+                # step (a delay of n_envs transitions out of buffer_size). Taking them while the envs step
+                # makes no difference to what is learned, so every vector mode fills the same buffer with
+                # the same transitions; with "worker" the envs step on the other core meanwhile.
                 if overlap:
-                    # The async envs step in their own processes while this one learns: the gradient
-                    # steps due now use the buffer as it was one vector step ago, a one-step delay that
-                    # changes nothing in expectation and puts the second CPU core to work.
                     self.vec.step_async(actions)
                     learn(prev, prev + n_envs)
                     next_obs, rewards, terminated, truncated, infos = self.vec.step_wait()
                 else:
+                    learn(prev, prev + n_envs)
                     next_obs, rewards, terminated, truncated, infos = self.vec.step(actions)
                 done = np.logical_or(terminated, truncated)
                 # SAME_STEP autoreset: where an episode ended, next_obs is already the reset observation;
@@ -208,8 +210,6 @@ class Trainer:
                     ep_len[done] = 0
 
                 self.step = prev + n_envs
-                if not overlap:
-                    learn(prev, self.step)
                 if self.step // dcfg.target_update_interval > prev // dcfg.target_update_interval:
                     self.agent.sync_target()
                 bar.update(n_envs)

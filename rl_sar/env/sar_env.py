@@ -31,6 +31,12 @@ XY5_ACTIONS = XYZ7_ACTIONS[:5]
 _XY5_VEL = _XYZ7_VEL[:5]
 
 TERMINATION_REASONS = ("success", "collision", "out_of_bounds", "timeout")
+ACTION_NAMES = {"xyz7": XYZ7_ACTIONS, "xy5": XY5_ACTIONS, "body9": BODY9_ACTIONS}
+
+
+def observation_size(config: EnvConfig) -> int:
+    """Length of the observation: LiDAR rays, goal distance, bearing, and the optional one-hot previous action."""
+    return config.n_rays + 2 + (len(ACTION_NAMES[config.action_set]) if config.previous_action else 0)
 
 
 class SAREnv(gym.Env):
@@ -112,7 +118,7 @@ class SAREnv(gym.Env):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.render_mode = render_mode
-        n_actions = {"xyz7": 7, "xy5": 5, "body9": 9}[cfg.action_set]
+        n_actions = len(ACTION_NAMES[cfg.action_set])
         self.action_space = spaces.Discrete(n_actions)
         self._n_prev = n_actions if cfg.previous_action else 0
         low = np.concatenate([np.zeros(cfg.n_rays + 1), [-1.0], np.zeros(self._n_prev)]).astype(np.float32)

@@ -8,9 +8,10 @@ then a real transition, and the trainer takes ``next_obs`` from
 ``final_obs`` where an episode ended (Gymnasium docs, "Autoreset modes"),
 so no reset observation ever enters the replay buffer as a next state.
 
-Sync or async: ``SyncVectorEnv`` by default. Measured here (``bench/env_throughput.py``),
-an ``AsyncVectorEnv`` round trip costs more than this env's step, so with
-2 cores the subprocesses only slow it down.
+Sync, worker or async: the trainer uses ``worker`` (all envs in one worker process that
+steps while the learner learns, observations in shared memory). An
+``AsyncVectorEnv`` round trip (one process per env, observations pickled
+through pipes) costs more than this env's step (``bench/env_throughput.py``).
 """
 
 from __future__ import annotations
@@ -61,20 +62,28 @@ class KeepInfo(gym.Wrapper):
 def make_vector_env(
     n: int,
     config: EnvConfig | None = None,
-    mode: Literal["sync", "async"] = "sync",
+    mode: Literal["sync", "worker", "async"] = "sync",
     max_episode_steps: int | None = None,
     info_keys: Sequence[str] | None = None,
+    n_workers: int = 1,
 ) -> gym.vector.VectorEnv:
     """``n`` independent envs with ``AutoresetMode.SAME_STEP``.
 
     Seed them with ``vec.reset(seed=s)``: sub-env i gets seed s + i, so each
     starts in its own arena and draws its own later arenas from its own rng.
     ``info_keys``: keep only these info keys (all when None); see :class:`KeepInfo`.
+    ``mode``: ``sync`` (gymnasium's SyncVectorEnv, all in this process), ``worker``
+    (:class:`~rl_sar.env.worker_vector.WorkerVectorEnv`: the envs in ``n_workers``
+    processes, observations in shared memory) or ``async`` (gymnasium's AsyncVectorEnv,
+    one process per env).
     """
     if n <= 0:
         raise ValueError(f"n must be > 0, got {n}")
-    if mode not in ("sync", "async"):
-        raise ValueError(f"mode must be 'sync' or 'async', got {mode!r}")
+    if mode not in ("sync", "worker", "async"):
+        raise ValueError(f"mode must be 'sync', 'worker' or 'async', got {mode!r}")
+    if mode == "worker":
+        from rl_sar.env.worker_vector import WorkerVectorEnv
+        return WorkerVectorEnv(n, config, max_episode_steps, info_keys, n_workers=n_workers)
     if info_keys is None:
         fns = [lambda: make_env(config, max_episode_steps) for _ in range(n)]
     else:
