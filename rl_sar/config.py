@@ -177,6 +177,8 @@ class DQNConfig:
     """lambda of epsilon_t = max(eps_min, eps_0 exp(-lambda t)), 1/transition."""
     loss: Literal["mse", "huber"] = "huber"
     """TD loss: huber (as SB3; squared below a TD error of 1, linear above) or mse, the paper's 4.2; huber is the default because mse was measured to learn worse here (README, "Choices")."""
+    n_step: int = 1
+    """Steps of reward summed before bootstrapping: y = sum_k gamma^k r_{t+k} + gamma^n max Q^-(s_{t+n}) (1: the paper's one-step target), steps."""
     double_dqn: bool = False
     """Pick a' with the online network and score it with the target network (van Hasselt 2016)."""
     max_grad_norm: float = 10.0
@@ -189,7 +191,7 @@ class DQNConfig:
             raise ValueError(f"hidden_sizes must be positive widths, got {self.hidden_sizes}")
         _positive(self, "learning_rate", "eps_start")
         _positive_int(self, "buffer_size", "batch_size", "train_freq", "gradient_steps",
-                      "target_update_interval")
+                      "target_update_interval", "n_step")
         if not 0.0 <= self.gamma <= 1.0:
             raise ValueError(f"gamma must lie in [0, 1], got {self.gamma}")
         if self.learning_starts < 0:

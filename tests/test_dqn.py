@@ -479,3 +479,66 @@ def test_dqn_learns_to_reach_close_goals_in_an_open_arena(tmp_path):
     assert trained["success_rate"] >= 0.8, trained
     assert trained["success_rate"] - untrained["success_rate"] >= 0.6
     assert trained["mean_reward"] > untrained["mean_reward"] + 5.0
+
+
+# --------------------------------------------------------------------------------------------------
+# n-step returns
+# --------------------------------------------------------------------------------------------------
+
+def _stream(collector, steps):
+    """Feed one env's (obs id, reward, terminated, truncated) steps; collect stored rows."""
+    rows = []
+    for k, (r, te, tr) in enumerate(steps):
+        obs = np.array([[float(k)]], dtype=np.float32)
+        nxt = np.array([[float(k + 1)]], dtype=np.float32)
+        for o, a, ret, s2, term, n in collector.push(obs, np.array([k]), np.array([r]), nxt, np.array([te]),
+                                                       np.array([te or tr])):
+            rows += list(zip(o[:, 0].tolist(), a.tolist(), ret.tolist(), s2[:, 0].tolist(), term.tolist(),
+                             np.broadcast_to(n, a.shape).tolist()))
+    return rows
+
+
+def test_n_step_returns_on_a_hand_computed_episode():
+    from rl_sar.dqn.n_step import NStepCollector
+
+    g = 0.5
+    # rewards 1, 2, 4, 8, then the episode terminates on the 5th step with reward 16
+    rows = _stream(NStepCollector(3, g, 1), [(1, False, False), (2, False, False), (4, False, False),
+                                             (8, False, False), (16, True, False)])
+    # (s_t, a_t, R, s', terminated, n): R = r_t + g r_{t+1} + g^2 r_{t+2}, s' = s_{t+3}
+    assert rows == [
+        (0.0, 0, 1 + g * 2 + g * g * 4, 3.0, False, 3),
+        (1.0, 1, 2 + g * 4 + g * g * 8, 4.0, False, 3),
+        (2.0, 2, 4 + g * 8 + g * g * 16, 5.0, True, 3),   # the end flushes the queue: terminal
+        (3.0, 3, 8 + g * 16, 5.0, True, 2),
+        (4.0, 4, 16.0, 5.0, True, 1),
+    ]
+
+
+def test_n_step_truncation_keeps_bootstrapping_and_n_1_passes_through():
+    from rl_sar.dqn.n_step import NStepCollector
+
+    rows = _stream(NStepCollector(2, 0.9, 1), [(1, False, False), (1, False, True)])
+    assert rows == [(0.0, 0, pytest.approx(1.9), 2.0, False, 2), (1.0, 1, 1.0, 2.0, False, 1)]
+    one = _stream(NStepCollector(1, 0.9, 1), [(3, False, False), (5, True, False)])
+    assert one == [(0.0, 0, 3.0, 1.0, False, 1), (1.0, 1, 5.0, 2.0, True, 1)]
+
+
+def test_n_step_td_target_discounts_by_gamma_to_the_n():
+    agent = _hand_agent(gamma=GAMMA)
+    batch = _batch()._replace(n_steps=torch.tensor([1.0, 2.0, 3.0, 1.0]))
+    y = agent.td_target(batch)
+    # the same rows as Y_DQN, bootstrapped with gamma^n
+    expected = [1.0 + GAMMA * 2.5, -1.0 + GAMMA ** 2 * 3.0, 0.5 + GAMMA ** 3 * 0.0, 10.0]
+    np.testing.assert_allclose(y.numpy(), expected, rtol=1e-6)
+    fast = DQNAgent(2, 3, DQNConfig(hidden_sizes=(2,), gamma=GAMMA), np.random.default_rng(0))
+    fast.q_net.load_state_dict(agent.q_net.state_dict())
+    fast.target_net.load_state_dict(agent.target_net.state_dict())
+    ref = DQNAgent(2, 3, DQNConfig(hidden_sizes=(2,), gamma=GAMMA, update="autograd"), np.random.default_rng(0))
+    ref.q_net.load_state_dict(agent.q_net.state_dict())
+    ref.target_net.load_state_dict(agent.target_net.state_dict())
+    ref.optimizer.zero_grad()
+    ref.loss(batch)[0].backward()
+    fast._explicit_gradients(batch)
+    np.testing.assert_allclose(fast._flat_grad.numpy(),
+                               torch.cat([p.grad.reshape(-1) for p in ref.q_net.parameters()]).numpy(), rtol=1e-5)

@@ -1,8 +1,9 @@
 """The layering rule of DESIGN.md, read from the source (ast) and checked at import time.
 
 env imports nothing from dqn, llm or mission; llm knows nothing of PyBullet, torch or the env; dqn sees
-spaces and arrays, never the env. The trainer (``rl_sar/dqn/trainer.py``) is where the DQN meets the env
-(DESIGN.md's data flow), so it alone may import the env's public factory ``rl_sar.env.vector``.
+spaces and arrays, never the env. The trainer (``rl_sar/dqn/trainer.py``) and the greedy rollouts
+(``rl_sar/dqn/evaluate.py``) are where the DQN meets the env, so they alone may import the env's public
+factory ``rl_sar.env.vector``.
 """
 
 from __future__ import annotations
@@ -126,13 +127,15 @@ def test_llm_never_reaches_pybullet_torch_or_the_env():
     assert violations(files, ["pybullet", "pybullet_data", "torch", "rl_sar.env"]) == []
 
 
-def test_dqn_never_reaches_the_env_except_the_trainer_through_its_factory():
+def test_dqn_never_reaches_the_env_except_the_trainer_and_evaluation_through_its_factory():
     files = modules_under("dqn")
     assert files, "rl_sar/dqn has no modules"
-    others = [f for f in files if f.name != "trainer.py"]
+    meeting = {"trainer.py", "evaluate.py"}  # the training loop and the greedy rollouts fly the env
+    others = [f for f in files if f.name not in meeting]
     assert violations(others, ["rl_sar.env"]) == []
-    trainer = [f for f in files if f.name == "trainer.py"]
-    assert violations(trainer, ["rl_sar.env"], transitive=False, allowed=TRAINER_MAY_IMPORT) == []
+    meet = [f for f in files if f.name in meeting]
+    assert len(meet) == 2
+    assert violations(meet, ["rl_sar.env"], transitive=False, allowed=TRAINER_MAY_IMPORT) == []
 
 
 @pytest.mark.parametrize("module, forbidden", [

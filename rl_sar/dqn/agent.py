@@ -68,8 +68,8 @@ class DQNAgent:
     # --- learning (4.2-4.3) --------------------------------------------------------------------------
 
     def td_target(self, batch: Batch) -> torch.Tensor:
-        """y = r + gamma * (1 - terminated) * max_a' Q_theta^-(s', a')  (paper 4.2)."""
-        gamma = self.config.gamma
+        """y = r + gamma^n * (1 - terminated) * max_a' Q_theta^-(s', a')  (paper 4.2; n = 1 unless n-step)."""
+        discount = self.discount(batch)
         with torch.no_grad():
             if self.config.double_dqn:
                 # Double DQN (an option, not the paper's): theta picks a', theta^- scores it.
@@ -77,7 +77,13 @@ class DQNAgent:
                 next_q = self.target_net(batch.next_obs).gather(1, next_a).squeeze(1)
             else:
                 next_q = self.target_net(batch.next_obs).max(dim=1).values
-            return batch.rewards + gamma * (1.0 - batch.terminated) * next_q
+            return batch.rewards + discount * (1.0 - batch.terminated) * next_q
+
+    def discount(self, batch: Batch):
+        """gamma ** n for each transition of n env steps (Sutton and Barto 7.1); gamma when all are one step."""
+        if batch.n_steps is None:
+            return self.config.gamma
+        return torch.pow(self.config.gamma, batch.n_steps)
 
     def loss(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
         """L(theta) = E[huber(y - Q_theta(s, a))] (SB3's loss, the default), or E[(y - Q_theta(s, a))^2] (paper 4.2).
@@ -118,7 +124,7 @@ class DQNAgent:
                 next_best = next_q.gather(1, next_a).squeeze(1)
             else:
                 next_best = next_q.amax(dim=1)
-            y = batch.rewards + cfg.gamma * (1.0 - batch.terminated) * next_best
+            y = batch.rewards + self.discount(batch) * (1.0 - batch.terminated) * next_best
             acts = explicit_grad.forward(self._layers, batch.obs)
             a = batch.actions.unsqueeze(1)
             q_sa = acts[-1].gather(1, a).squeeze(1)

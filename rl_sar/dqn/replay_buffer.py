@@ -1,5 +1,9 @@
 """The replay buffer of paper section 4.5: (s, a, r, s', terminated), preallocated, sampled uniformly.
 
+With n-step returns (``rl_sar/dqn/n_step.py``) a stored transition spans
+``n_steps`` env steps: ``r`` is their discounted reward sum and ``s'`` the
+state after the last of them; one-step transitions have ``n_steps = 1``.
+
 Contract (as Stable-Baselines3's ReplayBuffer): ``terminated`` is stored, never
 ``terminated or truncated``. A time limit is not a terminal state: a
 truncated transition keeps bootstrapping from ``next_obs``.
@@ -7,7 +11,7 @@ truncated transition keeps bootstrapping from ``next_obs``.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import NamedTuple, Optional
 
 import numpy as np
 import torch
@@ -19,12 +23,14 @@ class Batch(NamedTuple):
     rewards: torch.Tensor
     next_obs: torch.Tensor
     terminated: torch.Tensor
+    n_steps: Optional[torch.Tensor] = None
+    """Env steps each transition spans (None: all one), for the discount gamma ** n_steps."""
 
 
 class ReplayBuffer:
     """A ring buffer of ``capacity`` transitions; the newest overwrite the oldest.
 
-    Layout: one float32 row per transition, ``[obs | next_obs | action | reward | terminated]``,
+    Layout: one float32 row per transition, ``[obs | next_obs | action | reward | terminated | n_steps]``,
     so that a batch is one fancy-indexing gather of ``batch_size`` rows and the
     batch tensors are views of it (five gathers and five conversions cost
     several times more at these sizes). Actions are small integers, exact in float32.
@@ -36,19 +42,20 @@ class ReplayBuffer:
         self.capacity = int(capacity)
         self.obs_dim = d = int(obs_dim)
         self.rng = rng
-        self.data = np.zeros((capacity, 2 * d + 3), dtype=np.float32)
+        self.data = np.zeros((capacity, 2 * d + 4), dtype=np.float32)
         self.obs = self.data[:, :d]
         self.next_obs = self.data[:, d:2 * d]
         self.actions = self.data[:, 2 * d]
         self.rewards = self.data[:, 2 * d + 1]
         self.terminated = self.data[:, 2 * d + 2]
+        self.n_steps = self.data[:, 2 * d + 3]
         self.pos = 0
         self.size = 0
 
     def __len__(self) -> int:
         return self.size
 
-    def add(self, obs, actions, rewards, next_obs, terminated) -> None:
+    def add(self, obs, actions, rewards, next_obs, terminated, n_steps=1) -> None:
         """Store a batch of transitions (one per env), each a row of the arguments."""
         obs = np.asarray(obs, dtype=np.float32).reshape(-1, self.obs_dim)
         n = obs.shape[0]
@@ -58,6 +65,7 @@ class ReplayBuffer:
         self.actions[idx] = np.asarray(actions).reshape(n)
         self.rewards[idx] = np.asarray(rewards).reshape(n)
         self.terminated[idx] = np.asarray(terminated, dtype=np.float32).reshape(n)
+        self.n_steps[idx] = np.broadcast_to(np.asarray(n_steps, dtype=np.float32), (n,))
         self.pos = int((self.pos + n) % self.capacity)
         self.size = int(min(self.size + n, self.capacity))
 
@@ -69,7 +77,7 @@ class ReplayBuffer:
         rows = torch.from_numpy(self.data[idx])
         d = self.obs_dim
         return Batch(obs=rows[:, :d], actions=rows[:, 2 * d].long(), rewards=rows[:, 2 * d + 1],
-                     next_obs=rows[:, d:2 * d], terminated=rows[:, 2 * d + 2])
+                     next_obs=rows[:, d:2 * d], terminated=rows[:, 2 * d + 2], n_steps=rows[:, 2 * d + 3])
 
     # --- resume ------------------------------------------------------------------------------------
 
@@ -83,6 +91,7 @@ class ReplayBuffer:
             "actions": torch.from_numpy(self.actions[:n].astype(np.int64)),
             "rewards": torch.from_numpy(self.rewards[:n].copy()),
             "terminated": torch.from_numpy(self.terminated[:n].copy()),
+            "n_steps": torch.from_numpy(self.n_steps[:n].copy()),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -92,4 +101,6 @@ class ReplayBuffer:
         n = int(state["size"])
         for name in ("obs", "next_obs", "actions", "rewards", "terminated"):
             getattr(self, name)[:n] = state[name].numpy()
+        # buffers saved before n-step returns existed hold one-step transitions
+        self.n_steps[:n] = state["n_steps"].numpy() if "n_steps" in state else 1.0
         self.size, self.pos = n, int(state["pos"])

@@ -28,6 +28,7 @@ from rl_sar.config import MAX_EPISODE_STEPS, DQNConfig, EnvConfig, TrainConfig, 
 from rl_sar.dqn.agent import DQNAgent
 from rl_sar.dqn.checkpoint import CHECKPOINT_FORMAT, load_checkpoint, rng_state, save_atomic, set_rng_state
 from rl_sar.dqn.evaluate import TRAIN_SEED_LIMIT, evaluate_policy, format_row, snapshot_name, test_run
+from rl_sar.dqn.n_step import NStepCollector
 from rl_sar.dqn.replay_buffer import ReplayBuffer
 from rl_sar.dqn.schedules import exponential_epsilon
 from rl_sar.env.vector import make_env, make_vector_env
@@ -154,6 +155,7 @@ class Trainer:
         env_seed = (cfg.seed * 1000) % (TRAIN_SEED_LIMIT - n_envs) if not resume else int(
             np.random.SeedSequence([cfg.seed, self.step]).generate_state(1)[0] % (TRAIN_SEED_LIMIT - n_envs))
         obs, _ = self.vec.reset(seed=env_seed)
+        n_step = NStepCollector(dcfg.n_step, dcfg.gamma, n_envs)
         overlap = cfg.vector_mode in ("async", "worker")
 
         def learn(before: int, after: int) -> None:
@@ -195,7 +197,8 @@ class Trainer:
                     real_next = next_obs.copy()
                     for i in np.flatnonzero(done):
                         real_next[i] = infos["final_obs"][i]
-                self.buffer.add(obs, actions, rewards, real_next, terminated)
+                for transitions in n_step.push(obs, actions, rewards, real_next, terminated, done):
+                    self.buffer.add(*transitions)
                 obs = next_obs
                 ep_return += rewards
                 ep_len += 1

@@ -34,6 +34,13 @@ TERMINATION_REASONS = ("success", "collision", "out_of_bounds", "timeout")
 ACTION_NAMES = {"xyz7": XYZ7_ACTIONS, "xy5": XY5_ACTIONS, "body9": BODY9_ACTIONS}
 
 
+def arena_world(config: EnvConfig, arena_seed: int) -> World:
+    """The arena an env builds for ``arena_seed`` (as plain data: for maps and failure plots)."""
+    # Spawned from the seed so the arena's draws never mirror np_random's (seeded alike).
+    rng = np.random.default_rng(np.random.SeedSequence(entropy=arena_seed, spawn_key=(7,)))
+    return generate_world(config, rng, seed=arena_seed)
+
+
 def observation_size(config: EnvConfig) -> int:
     """Length of the observation: LiDAR rays, goal distance, bearing, and the optional one-hot previous action."""
     return config.n_rays + 2 + (len(ACTION_NAMES[config.action_set]) if config.previous_action else 0)
@@ -150,9 +157,7 @@ class SAREnv(gym.Env):
         if self.world is not None and self.arena_seed == arena_seed:
             self.sim.set_victims([])
         else:
-            # Spawned from the seed so the arena's draws never mirror np_random's (seeded alike).
-            rng = np.random.default_rng(np.random.SeedSequence(entropy=arena_seed, spawn_key=(7,)))
-            self.world = generate_world(self.config, rng, seed=arena_seed)
+            self.world = arena_world(self.config, arena_seed)
             self.sim.build(self.world)
         self.arena_seed = arena_seed
         self.episodes_in_arena = 0
