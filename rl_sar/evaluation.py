@@ -31,8 +31,8 @@ from rl_sar.dqn.network import NumpyGreedyPolicy
 from rl_sar.env.sar_env import SAREnv
 from rl_sar.env.world import VICTIM_RADIUS_M, World
 from rl_sar.llm.directions import DIRECTIONS, parse_direction
-from rl_sar.metrics import (EpisodeRecord, OccupancyGrid, shortest_path_length, summarize_episodes,
-                            summarize_llm)
+from rl_sar.grid import OccupancyGrid, shortest_path_length
+from rl_sar.metrics import EpisodeRecord, summarize_episodes, summarize_llm
 from rl_sar.mission import BoundaryOnly, MissionConfig, MissionController, MissionResult
 
 logger = logging.getLogger(__name__)

@@ -1,21 +1,26 @@
 """The mission controller: story -> waypoints -> the frozen DQN flies them -> the camera finds the victim.
 
-This is paper sections 3 and 6.3-6.4, and where the parts meet (DESIGN.md's
-data flow). The navigator (LLM or offline planner) turns the story into
-validated waypoints; each waypoint is expanded *in code* into the lateral
-pattern left-centre-right-centre (+-``lateral_offset_m``, no extra LLM calls);
-the frozen Q-network flies to the current target, which is the env's goal; the
-camera is checked every ``camera_every`` steps; a new segment is requested when
-the list runs out and the stuck prompt when the drone makes no progress.
+This is the paper's Fig. 4 (sections 3 and 6.3-6.4) and the place where the layers meet
+(``docs/architecture.md``). The planner (the LLM navigator, or the offline backend behind it)
+turns the story into validated waypoints; the frozen Q-network flies to the current target, which
+is the env's goal; the camera is checked every ``camera_every`` steps; a new segment is requested
+when the targets run out and the stuck prompt when the drone makes no progress.
 
-A mission ends on detection (``success``), collision (``collision``; leaving
-the arena counts as one), the plan reaching the boundary without a detection
-(``exhausted``), an LLM ``abort``, or the step budget (``timeout``).
+:meth:`MissionController.run` is that loop, over four small parts:
 
-The pure-RL baseline (``planner="none"`` in the evaluation) runs through the
-same loop with :class:`BoundaryOnly` in place of the navigator: the one target
-is the boundary point in the story's direction, with no waypoints, no lateral
-search and no stuck resolution.
+- :class:`TargetQueue`: the planner's waypoints, a segment at a time, each expanded *in code* into
+  the lateral pattern left-centre-right-centre (+-``lateral_offset_m``; paper 6.3: no extra LLM calls);
+- :class:`Lookout`: the camera checks: detection, snapshot and the coverage map;
+- :class:`StuckDetector`: no progress for ``stuck_steps`` steps, and a bounded number of 'continue's;
+- :class:`MissionState`: what the mission did, which becomes the :class:`MissionResult`.
+
+A mission ends on detection (``success``), collision (``collision``; leaving the arena counts as
+one), the plan reaching the boundary without a detection (``exhausted``), an LLM ``abort``, or the
+step budget (``timeout``).
+
+The pure-RL baseline (``planner="none"`` in the evaluation) runs through the same loop with
+:class:`BoundaryOnly` in place of the navigator: the one target is the boundary point in the
+story's direction, with no waypoints, no lateral search and no stuck resolution.
 """
 
 from __future__ import annotations
@@ -23,14 +28,16 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Callable, Optional, Protocol, Sequence
+from typing import Callable, Optional, Protocol, Sequence
 
 import numpy as np
 
+from rl_sar.grid import OccupancyGrid, camera_footprint, coverage_ratio
 from rl_sar.llm.config import PlannerConfig
 from rl_sar.llm.directions import boundary_target, parse_direction
-from rl_sar.metrics import OccupancyGrid, observe_camera, path_length
+from rl_sar.metrics import path_length
 from rl_sar.perception import DetectorConfig, detect_humans, estimate_position, magenta_mask, save_snapshot
 
 logger = logging.getLogger(__name__)
@@ -65,22 +72,36 @@ class MissionConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
 
 
-class Planner(Protocol):
-    """What the controller needs of a navigator (rl_sar.llm.navigator.Navigator has it)."""
+class MissionStart(Protocol):
+    """What a planner's ``start`` returns (``rl_sar.llm.MissionPlan``, ``rl_sar.llm.DirectionParse``)."""
 
-    def start(self, story: str, start_pos: Sequence[float]) -> Any: ...
+    vector: np.ndarray
+    """Unit vector (3,) of the story's direction, world frame (+X east, +Y north)."""
+
+
+class Planner(Protocol):
+    """What the controller needs of a planner: ``rl_sar.llm.Navigator`` and :class:`BoundaryOnly` have it."""
+
+    guided: bool
+    """True for a planner-guided search (lateral pattern, camera gimbal, stuck prompt); False for the pure-RL baseline."""
+    stuck_obstacle_range_m: float
+    """LiDAR returns closer than this go into the stuck prompt, m."""
+
+    def start(self, story: str, start_pos: Sequence[float]) -> MissionStart: ...
     def next_segment(self, current_pos: Sequence[float]) -> list[np.ndarray]: ...
-    def resolve_stuck(self, current_pos, target, stuck_steps: int, close_obstacles) -> str: ...
+    def resolve_stuck(self, current_pos: Sequence[float], target: Sequence[float], stuck_steps: int,
+                      close_obstacles: Sequence[tuple[float, float]]) -> str: ...
 
 
 class BoundaryOnly:
     """The pure-RL baseline's 'planner': the boundary point in the story's direction, once.
 
     No LLM, no waypoints, no lateral search; stuck resolution is never asked
-    (``resolves_stuck`` is False), so the DQN keeps trying until the budget ends.
+    (``guided`` is False), so the DQN keeps trying until the budget ends.
     """
 
-    resolves_stuck = False
+    guided = False
+    stuck_obstacle_range_m = 0.0  # never asked: the baseline has no stuck prompt
 
     def __init__(self, bounds_m: float = 48.0, altitude_m: float = 1.5) -> None:
         self.bounds_m, self.altitude_m = bounds_m, altitude_m
@@ -103,6 +124,10 @@ class BoundaryOnly:
         raise RuntimeError("the pure-RL baseline never resolves stuck situations")
 
 
+# --------------------------------------------------------------------------------------------------
+# The parts of a mission
+# --------------------------------------------------------------------------------------------------
+
 @dataclass
 class Target:
     """One goal handed to the DQN."""
@@ -110,6 +135,180 @@ class Target:
     position: np.ndarray
     kind: str
     """centre (a planner waypoint), left or right (the lateral pattern), boundary (baseline)."""
+
+
+class TargetQueue:
+    """The targets to fly, in order: the planner's waypoints, each expanded into the lateral pattern.
+
+    When the queue runs out it asks the planner for the next segment from the drone's position
+    (paper 3: a new segment when the waypoints are exhausted). ``waypoints`` keeps every waypoint
+    the planner released, for the mission's result.
+    """
+
+    def __init__(self, planner: Planner, vector: np.ndarray, planner_config: PlannerConfig, lateral: bool) -> None:
+        self.planner = planner
+        self.lateral = lateral and planner.guided
+        self.offset_m, self.bounds_m = planner_config.lateral_offset_m, planner_config.bounds_m
+        left = np.array([-vector[1], vector[0], 0.0])
+        self.left = left / max(1e-9, float(np.linalg.norm(left)))
+        self.waypoints: list[list[float]] = []
+        self._queue: deque[Target] = deque()
+
+    def next(self, position: np.ndarray) -> Optional[Target]:
+        """The next target; None once the planner has no segment left (the boundary is reached)."""
+        if not self._queue:
+            for waypoint in self.planner.next_segment(position):
+                waypoint = np.asarray(waypoint, float)
+                self.waypoints.append([round(float(c), 4) for c in waypoint])
+                self._queue.extend(self._expand(waypoint))
+        return self._queue.popleft() if self._queue else None
+
+    def _expand(self, waypoint: np.ndarray) -> list[Target]:
+        if not self.lateral:
+            return [Target(waypoint, "centre" if self.planner.guided else "boundary")]
+        return self.lateral_pattern(waypoint)
+
+    def lateral_pattern(self, waypoint: np.ndarray) -> list[Target]:
+        """left, centre, right, centre around ``waypoint`` (paper 6.3), dropping points beyond the bounds."""
+        out = []
+        for offset, kind in ((self.offset_m, "left"), (0.0, "centre"), (-self.offset_m, "right"), (0.0, "centre")):
+            p = waypoint + offset * self.left
+            if max(abs(p[0]), abs(p[1])) <= self.bounds_m:
+                out.append(Target(p, kind))
+        return out
+
+
+class Lookout:
+    """The camera checks (paper 6.4): each renders a frame, marks what it saw and looks for the victim.
+
+    On a guided mission with ``camera_alternates``, every other frame looks along the mission's
+    direction (``gimbal_yaw``) instead of the direction of travel. With a ``grid``, the frames'
+    footprints accumulate in ``observed`` (the coverage map). ``detection`` describes the first
+    frame that showed the victim; ``snapshot`` is the file it was saved to.
+    """
+
+    def __init__(self, env, detector: DetectorConfig, range_m: float, gimbal_yaw: Optional[float],
+                 grid: Optional[OccupancyGrid], snapshot_path: Optional[str]) -> None:
+        self.env, self.detector, self.range_m, self.gimbal_yaw = env, detector, range_m, gimbal_yaw
+        self.grid, self.snapshot_path = grid, snapshot_path
+        self.observed = np.zeros(grid.shape, dtype=bool) if grid is not None else None
+        self.frames = 0
+        self.detection: Optional[dict] = None
+        self.snapshot: Optional[str] = None
+
+    @property
+    def coverage(self) -> float:
+        """Observed free cells / free cells (0 without a grid)."""
+        return coverage_ratio(self.grid, self.observed) if self.grid is not None else 0.0
+
+    def look(self, step: int) -> bool:
+        """Render one frame; True when it shows the victim."""
+        frame = self.env.camera_frame(self.gimbal_yaw if self.frames % 2 == 1 else None)
+        self.frames += 1
+        if self.grid is not None:
+            self.observed |= camera_footprint(self.grid, frame.position[:2], frame.yaw, frame.hfov_deg, self.range_m)
+        found = detect_humans(frame.rgb, self.detector)
+        if not found:
+            return False
+        human = found[0]
+        try:
+            where = estimate_position(human, frame.depth, frame.view_matrix, frame.projection_matrix,
+                                      mask=magenta_mask(frame.rgb, self.detector))
+            where = [round(float(c), 3) for c in where]
+        except ValueError:
+            where = None
+        self.detection = {"step": step, "pixel": [float(c) for c in human.center_px],
+                          "mask_pixels": int(human.mask_pixels), "estimated_position": where,
+                          "drone_position": _rounded(self.env.position)}
+        if self.snapshot_path:
+            self.snapshot = save_snapshot(self.snapshot_path, frame.rgb, found, text=f"step {step}: human at {where}")
+        logger.info("human detected at step %d, pixels %s (mask %d), estimated at %s", step,
+                    self.detection["pixel"], self.detection["mask_pixels"], where)
+        return True
+
+
+class StuckDetector:
+    """No progress towards the target for ``patience`` steps: the trigger of the stuck prompt (paper 5.2).
+
+    Progress is getting ``progress_eps_m`` closer to the target than ever before on it. After a
+    'continue' the count starts again from where the drone is; after ``max_continues`` of them
+    on one target, 'continue' becomes 'skip', so that no target is retried forever.
+    """
+
+    def __init__(self, patience: int, progress_eps_m: float, max_continues: int) -> None:
+        self.patience, self.progress_eps_m, self.max_continues = patience, progress_eps_m, max_continues
+        self.start(math.inf)
+
+    def start(self, distance: float) -> None:
+        """A new target, ``distance`` away, m."""
+        self.best = self.last = distance
+        self.steps = 0
+        self.continues = 0
+
+    def observe(self, distance: float) -> bool:
+        """One step ended ``distance`` from the target, m; True when the drone is stuck."""
+        self.last = distance
+        if distance < self.best - self.progress_eps_m:
+            self.best, self.steps = distance, 0
+        else:
+            self.steps += 1
+        return self.steps >= self.patience
+
+    def after(self, decision: str) -> str:
+        """The decision to act on, given the planner's: a 'continue' starts the count again."""
+        if decision == "continue" and self.continues >= self.max_continues:
+            return "skip"  # a bounded number of retries on one target
+        if decision == "continue":
+            self.continues += 1
+            self.best, self.steps = self.last, 0
+        return decision
+
+
+@dataclass
+class MissionState:
+    """What a mission has done so far; :meth:`result` turns it into the :class:`MissionResult`."""
+
+    positions: list[np.ndarray]
+    actions: list[int] = field(default_factory=list)
+    rewards: list[float] = field(default_factory=list)
+    events: list[dict] = field(default_factory=list)
+    stuck_events: list[dict] = field(default_factory=list)
+    reached: int = 0
+    skipped: int = 0
+    outcome: Optional[str] = None
+    env_reason: Optional[str] = None
+
+    @property
+    def steps(self) -> int:
+        return len(self.actions)
+
+    def record(self, action: int, reward: float, position: np.ndarray) -> None:
+        self.actions.append(action)
+        self.rewards.append(float(reward))
+        self.positions.append(position.copy())
+
+    def target_reached(self, target: Target) -> None:
+        self.reached += 1
+        self.events.append({"step": self.steps, "event": "reached", "kind": target.kind,
+                            "target": _rounded(target.position)})
+
+    def stuck(self, target: Target, decision: str) -> None:
+        self.stuck_events.append({"step": self.steps, "target": _rounded(target.position), "kind": target.kind,
+                                  "decision": decision})
+        if decision not in ("continue", "abort"):
+            self.skipped += 1
+
+    def result(self, waypoints: list[list[float]], lookout: Lookout, dt: float, wall_time_s: float) -> MissionResult:
+        positions = np.asarray(self.positions)
+        detection = lookout.detection  # set only by the frame that ended the mission in a success
+        return MissionResult(
+            outcome=self.outcome, steps=self.steps, sim_time_s=self.steps * dt,
+            time_to_rescue_s=detection["step"] * dt if detection else None, env_reason=self.env_reason,
+            detection=detection, positions=positions, actions=self.actions, rewards=self.rewards,
+            waypoints=waypoints, targets_reached=self.reached, targets_skipped=self.skipped,
+            stuck_events=self.stuck_events, coverage_ratio=lookout.coverage,
+            path_length_m=path_length(positions[:, :2]), wall_time_s=wall_time_s, snapshot=lookout.snapshot,
+            camera_frames=lookout.frames, events=self.events)
 
 
 @dataclass
@@ -150,6 +349,10 @@ class MissionResult:
         }
 
 
+# --------------------------------------------------------------------------------------------------
+# The loop
+# --------------------------------------------------------------------------------------------------
+
 class MissionController:
     """Runs missions of one frozen policy in one env (``terminate_on_goal=False``)."""
 
@@ -164,161 +367,74 @@ class MissionController:
         self.planner_config = planner_config
         self.detector = detector
 
-    def _lateral(self, waypoint: np.ndarray, vector: np.ndarray) -> list[tuple[np.ndarray, str]]:
-        """left, centre, right, centre around ``waypoint`` (paper 6.3), dropping points beyond the bounds."""
-        offset_m, bounds = self.planner_config.lateral_offset_m, self.planner_config.bounds_m
-        left = np.array([-vector[1], vector[0], 0.0])
-        left /= max(1e-9, float(np.linalg.norm(left)))
-        out = []
-        for offset, kind in ((offset_m, "left"), (0.0, "centre"), (-offset_m, "right"), (0.0, "centre")):
-            p = waypoint + offset * left
-            if max(abs(p[0]), abs(p[1])) <= bounds:
-                out.append((p, kind))
-        return out
-
     def run(self, planner: Planner, story: str, start: Sequence[float], victims: Sequence[Sequence[float]],
             arena_seed: Optional[int], grid: Optional[OccupancyGrid] = None, snapshot_path: Optional[str] = None,
             on_step: Optional[Callable[[int], None]] = None) -> MissionResult:
-        """Fly one mission from ``start`` in the arena ``arena_seed`` with ``victims`` standing in it."""
-        cfg, env = self.config, self.env
-        t0 = time.perf_counter()
+        """Fly one mission from ``start`` in the arena ``arena_seed`` (None: the current one) with ``victims``."""
+        cfg, t0 = self.config, time.perf_counter()
         plan = planner.start(story, start)
-        vector = np.asarray(getattr(plan, "vector", np.array([0.0, 1.0, 0.0])), float)
-        # The arena is the one of ``arena_seed`` (cached: no rebuild), or the current one for None;
-        # the first goal comes below.
+        state = MissionState(positions=[self._reset(start, victims, arena_seed)])
+        targets = TargetQueue(planner, plan.vector, self.planner_config, cfg.lateral_search)
+        gimbal = math.atan2(plan.vector[1], plan.vector[0]) if cfg.camera_alternates and planner.guided else None
+        lookout = Lookout(self.env, self.detector, cfg.coverage_range_m, gimbal, grid, snapshot_path)
+        stuck = StuckDetector(self.planner_config.stuck_steps, cfg.progress_eps_m, cfg.max_continues)
+        if lookout.look(state.steps):
+            state.outcome = "success"  # the victim is in view from the start
+        while state.outcome is None:
+            target = targets.next(self.env.position)
+            if target is None:
+                state.outcome = "exhausted"  # the plan reached the boundary without a detection
+            else:
+                state.outcome = self._fly(target, planner, state, lookout, stuck, on_step)
+        return state.result(targets.waypoints, lookout, self.env.config.dt, time.perf_counter() - t0)
+
+    def _fly(self, target: Target, planner: Planner, state: MissionState, lookout: Lookout, stuck: StuckDetector,
+             on_step: Optional[Callable[[int], None]]) -> Optional[str]:
+        """The DQN flies to ``target``: None once it is reached or skipped, else how the mission ended."""
+        obs = self.env.set_goal(target.position)
+        stuck.start(float(np.linalg.norm(self.env.position - target.position)))
+        while True:
+            action = int(self.policy(obs[None])[0])
+            obs, reward, terminated, truncated, info = self.env.step(action)
+            state.record(action, reward, info["position"])
+            if on_step is not None:
+                on_step(state.steps)
+            if terminated or truncated:  # checked before the camera: a detection as the drone crashes is no rescue
+                state.env_reason = info["termination_reason"]
+                return "timeout" if state.env_reason == "timeout" else "collision"
+            if state.steps % self.config.camera_every == 0 and lookout.look(state.steps):
+                return "success"
+            if state.steps >= self.config.max_steps:
+                return "timeout"
+            if info["goal_reached"]:
+                state.target_reached(target)
+                return None
+            if stuck.observe(info["distance"]) and planner.guided:
+                close = self._close_obstacles(planner.stuck_obstacle_range_m)
+                decision = stuck.after(planner.resolve_stuck(self.env.position, target.position, stuck.steps, close))
+                state.stuck(target, decision)
+                if decision != "continue":
+                    return "abort" if decision == "abort" else None
+
+    def _reset(self, start: Sequence[float], victims: Sequence[Sequence[float]], arena_seed: Optional[int]) -> np.ndarray:
+        """Reset the env into the mission's arena (cached: no rebuild) and return the drone's position.
+
+        The goal is parked at the start; the first target sets the real one.
+        """
         options = {"start": start, "goal": start, "victims": [tuple(v[:2]) for v in victims]}
         if arena_seed is not None:
             options["arena_seed"] = arena_seed
-        obs, info = env.reset(options=options)
-        pos = info["position"]
-        observed = np.zeros(grid.shape, dtype=bool) if grid is not None else None
-        queue: list[Target] = []
-        waypoints: list[list[float]] = []
-        positions, actions, rewards, stuck_events, events = [pos.copy()], [], [], [], []
-        reached = skipped = 0
-        outcome: Optional[str] = None
-        env_reason = None
-        detection = None
-        snapshot = None
-        ttr = None
-        frames = 0
-        steps = 0
-        dt = env.config.dt
-        resolves_stuck = getattr(planner, "resolves_stuck", True)
+        _, info = self.env.reset(options=options)
+        return info["position"].copy()
 
-        def refill(p: np.ndarray) -> bool:
-            wps = planner.next_segment(p)
-            for w in wps:
-                w = np.asarray(w, float)
-                waypoints.append([round(float(c), 4) for c in w])
-                if cfg.lateral_search and resolves_stuck:
-                    queue.extend(Target(q, kind) for q, kind in self._lateral(w, vector))
-                else:
-                    queue.append(Target(w, "centre" if resolves_stuck else "boundary"))
-            return bool(wps)
-
-        def look() -> bool:
-            nonlocal detection, snapshot, ttr, frames
-            gimbal = None
-            if cfg.camera_alternates and frames % 2 == 1 and resolves_stuck:
-                gimbal = math.atan2(vector[1], vector[0])
-            frame = env.camera_frame(gimbal)
-            frames += 1
-            if observed is not None:
-                observe_camera(grid, observed, frame.position[:2], frame.yaw, frame.hfov_deg, cfg.coverage_range_m)
-            found = detect_humans(frame.rgb, self.detector)
-            if not found:
-                return False
-            best = found[0]
-            try:
-                where = estimate_position(best, frame.depth, frame.view_matrix, frame.projection_matrix,
-                                          mask=magenta_mask(frame.rgb, self.detector))
-                where = [round(float(c), 3) for c in where]
-            except ValueError:
-                where = None
-            ttr = steps * dt
-            detection = {"step": steps, "pixel": [float(c) for c in best.center_px], "mask_pixels": int(best.mask_pixels),
-                         "estimated_position": where, "drone_position": [round(float(c), 3) for c in env.position]}
-            if snapshot_path:
-                snapshot = save_snapshot(snapshot_path, frame.rgb, found,
-                                         text=f"step {steps}: human at {where}")
-            logger.info("human detected at step %d, pixels %s (mask %d), estimated at %s", steps,
-                        detection["pixel"], detection["mask_pixels"], where)
-            return True
-
-        if look():
-            outcome = "success"
-        while outcome is None:
-            if not queue and not refill(env.position):
-                outcome = "exhausted"
-                break
-            target = queue.pop(0)
-            obs = env.set_goal(target.position)
-            best = float(np.linalg.norm(env.position - target.position))
-            since_progress, continues = 0, 0
-            while True:
-                action = int(self.policy(obs[None])[0])
-                obs, reward, terminated, truncated, info = env.step(action)
-                steps += 1
-                actions.append(action)
-                rewards.append(float(reward))
-                positions.append(info["position"].copy())
-                if on_step is not None:
-                    on_step(steps)
-                if terminated or truncated:
-                    env_reason = info["termination_reason"]
-                    outcome = "timeout" if env_reason == "timeout" else "collision"
-                    # A detection on the very step of a collision is not a rescue (DESIGN.md: no collision).
-                    break
-                if steps % cfg.camera_every == 0 and look():
-                    outcome = "success"
-                    break
-                if steps >= cfg.max_steps:
-                    outcome = "timeout"
-                    break
-                if info["goal_reached"]:
-                    reached += 1
-                    events.append({"step": steps, "event": "reached", "kind": target.kind,
-                                   "target": [round(float(c), 3) for c in target.position]})
-                    break
-                d = info["distance"]
-                if d < best - cfg.progress_eps_m:
-                    best, since_progress = d, 0
-                else:
-                    since_progress += 1
-                if since_progress >= self.planner_config.stuck_steps and resolves_stuck:
-                    decision = planner.resolve_stuck(env.position, target.position, since_progress,
-                                                     self._close_obstacles(planner))
-                    if decision == "continue" and continues >= cfg.max_continues:
-                        decision = "skip"  # a bounded number of retries on one target
-                    stuck_events.append({"step": steps, "target": [round(float(c), 3) for c in target.position],
-                                         "kind": target.kind, "decision": decision})
-                    if decision == "continue":
-                        continues += 1
-                        since_progress = 0
-                        best = d
-                        continue
-                    if decision == "abort":
-                        outcome = "abort"
-                    else:
-                        skipped += 1
-                    break
-        positions_arr = np.asarray(positions)
-        return MissionResult(
-            outcome=outcome, steps=steps, sim_time_s=steps * dt,
-            time_to_rescue_s=ttr if outcome == "success" else None, env_reason=env_reason,
-            detection=detection if outcome == "success" else None, positions=positions_arr,
-            actions=actions, rewards=rewards, waypoints=waypoints, targets_reached=reached,
-            targets_skipped=skipped, stuck_events=stuck_events,
-            coverage_ratio=float(observed[grid.free].sum() / max(1, grid.free_cells)) if observed is not None else 0.0,
-            path_length_m=path_length(positions_arr[:, :2]), wall_time_s=time.perf_counter() - t0,
-            snapshot=snapshot if outcome == "success" else None, camera_frames=frames, events=events)
-
-    def _close_obstacles(self, planner) -> list[tuple[float, float]]:
-        """(distance_m, bearing_deg) of the LiDAR returns within range, nearest first (the stuck prompt's)."""
-        ranges = self.env.lidar_ranges
+    def _close_obstacles(self, range_m: float) -> list[tuple[float, float]]:
+        """(distance_m, bearing_deg) of the LiDAR returns closer than ``range_m``, nearest first (the stuck prompt's)."""
+        limit = min(range_m, self.env.config.lidar_range_m)
         angles = np.degrees(self.env.lidar_angles)
-        limit = getattr(getattr(planner, "config", None), "stuck_obstacle_range_m", self.env.config.lidar_range_m)
-        hits = [(float(r), float((a + 180.0) % 360.0 - 180.0)) for r, a in zip(ranges, angles)
-                if r < min(limit, self.env.config.lidar_range_m) - 1e-6]
+        hits = [(float(r), float((a + 180.0) % 360.0 - 180.0)) for r, a in zip(self.env.lidar_ranges, angles)
+                if r < limit - 1e-6]
         return sorted(hits)
+
+
+def _rounded(v: Sequence[float], digits: int = 3) -> list[float]:
+    return [round(float(c), digits) for c in v]

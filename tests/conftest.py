@@ -1,4 +1,7 @@
-"""Shared fixtures. ``local_llm_server``: one real llama.cpp server for the session (the [local-llm] extra).
+"""Shared fixtures.
+
+``checkpoint``: the shipped DQN checkpoint, or an untrained one in its format where it is missing.
+``local_llm_server``: one real llama.cpp server for the session (the [local-llm] extra).
 
 ``RL_SAR_TEST_LOCAL_MODEL`` picks the model (default: ``DEFAULT_LOCAL_MODEL``); without the extra,
 tests that use the fixture are skipped, naming what to install.
@@ -25,3 +28,21 @@ def local_llm_server(tmp_path_factory):
     log_path = tmp_path_factory.mktemp("local_llm") / "server.log"
     with LocalLLMServer(TEST_LOCAL_MODEL, log_path=log_path) as server:
         yield server
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    """The shipped checkpoint if it is there, else an untrained one (these tests check plumbing, not skill)."""
+    from rl_sar.evaluation import default_checkpoint
+    shipped = default_checkpoint()
+    if shipped.is_file():
+        return str(shipped)
+    import torch
+    from rl_sar.config import DQNConfig, EnvConfig, to_dict
+    from rl_sar.dqn.agent import CHECKPOINT_FORMAT
+    from rl_sar.dqn.network import QNetwork
+    path = tmp_path_factory.mktemp("ck") / "untrained.pt"
+    torch.manual_seed(0)
+    torch.save({"format": CHECKPOINT_FORMAT, "q_net": QNetwork(38, 7).state_dict(), "step": 0,
+                "env_config": to_dict(EnvConfig()), "dqn_config": to_dict(DQNConfig())}, path)
+    return str(path)

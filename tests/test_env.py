@@ -23,6 +23,7 @@ from gymnasium.vector import AutoresetMode
 import rl_sar
 from rl_sar.config import EnvConfig
 from rl_sar.env.sar_env import BODY9_ACTIONS, XYZ7_ACTIONS, SAREnv
+from rl_sar.env.sensors import CameraFrame
 from rl_sar.env.vector import make_vector_env
 from rl_sar.env.world import Obstacle, World
 
@@ -518,6 +519,16 @@ def test_camera_frame_is_a_plausible_image(dense_env):
     assert rgb.reshape(-1, 3).std(axis=0).min() > 20  # not a blank frame
     assert len(np.unique(rgb.reshape(-1, 3), axis=0)) > 30  # flat-shaded, but many objects
     assert not magenta(rgb).any()  # no victim placed, nothing magenta
+
+
+def test_horizontal_field_of_view_of_a_frame():
+    # The coverage sector is as wide as what the camera sees: the pinhole's horizontal angle.
+    def frame(vertical_fov_deg, width, height):
+        return CameraFrame(rgb=np.zeros((height, width, 3), np.uint8), depth=np.zeros((height, width), np.float32),
+                           view_matrix=(0.0,) * 16, projection_matrix=(0.0,) * 16, near=0.1, far=30.0,
+                           position=(0.0, 0.0, 1.5), yaw=0.0, fov_deg=vertical_fov_deg)
+    assert frame(60.0, 320, 240).hfov_deg == pytest.approx(75.18, abs=0.01)
+    assert frame(90.0, 100, 100).hfov_deg == pytest.approx(90.0)
 
 
 def test_victim_in_front_shows_magenta():

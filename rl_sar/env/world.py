@@ -2,9 +2,10 @@
 
 Nothing here touches PyBullet: :func:`generate_world` draws primitive shapes
 from an injected ``np.random.Generator`` and :class:`World` answers geometric
-questions about them (clearance of a point, line of sight, an occupancy grid)
-with numpy. ``rl_sar.env.sim`` turns a ``World`` into PyBullet bodies, and the
-evaluation uses the same data for its maps, shortest paths and coverage.
+questions about them (clearance of a point, line of sight, free points) with
+numpy. ``rl_sar.env.sim`` turns a ``World`` into PyBullet bodies, and the
+evaluation rasterises the same footprints (``World.circles``, ``World.rects``)
+into ``rl_sar.grid.OccupancyGrid`` for its maps, shortest paths and coverage.
 
 Obstacles are drawn as cylinders (vertical, or lying down for logs), boxes and
 spheres. For 2-D questions at flight level each obstacle that reaches into the
@@ -147,17 +148,6 @@ class World:
     def is_free(self, xy, margin: float) -> np.ndarray:
         """True where a disk of radius ``margin`` around the point touches nothing."""
         return self.clearance(xy) > margin
-
-    def occupancy_grid(self, resolution: float = 1.0) -> tuple[np.ndarray, tuple[float, float]]:
-        """Boolean grid [ny, nx] of cells whose centre lies within half a cell of an obstacle.
-
-        Returns the grid and the (x, y) of cell (0, 0)'s lower-left corner. Row index is y.
-        """
-        n = int(round(2 * self.half_size / resolution))
-        centres = -self.half_size + resolution * (np.arange(n) + 0.5)
-        gx, gy = np.meshgrid(centres, centres)
-        cl = self.clearance(np.stack([gx, gy], axis=-1))
-        return cl < resolution / 2, (-self.half_size, -self.half_size)
 
     def segment_clear(self, a, b, margin: float, step: float = 0.1) -> bool:
         """True if a disk of radius ``margin`` can slide from ``a`` to ``b`` touching nothing."""

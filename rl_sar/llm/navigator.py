@@ -144,6 +144,14 @@ class Navigator:
         self._length = 0.0
         self._segments = 0
 
+    guided = True
+    """The mission controller runs its guided search around this planner's waypoints (rl_sar.mission.Planner)."""
+
+    @property
+    def stuck_obstacle_range_m(self) -> float:
+        """LiDAR returns closer than this go into the stuck prompt, m."""
+        return self.config.stuck_obstacle_range_m
+
     def __repr__(self) -> str:
         direction = self.plan.direction if self.plan else None
         return f"Navigator(backend={self.backend!r}, direction={direction!r}, segments={self._segments})"
