@@ -121,7 +121,7 @@ def occupancy_grid(world: World) -> OccupancyGrid:
 def make_planner(kind: str, out_dir: Path, *, llm_config=None, planner_config=None, cassette=None,
                  rng_seed: int = 0):
     """(planner, closer) for ``kind`` in PLANNERS; ``closer()`` releases what the planner holds."""
-    from rl_sar.llm import CallLog, ChatClient, HTTPBackend, LLMConfig, Navigator, OfflinePlanner, PlannerConfig
+    from rl_sar.llm import CallLog, ChatClient, HTTPBackend, LLMConfig, Navigator, OfflineBackend, PlannerConfig
     from rl_sar.llm.replay import ReplayBackend
 
     if kind not in PLANNERS:
@@ -131,7 +131,7 @@ def make_planner(kind: str, out_dir: Path, *, llm_config=None, planner_config=No
         return BoundaryOnly(planner_config.bounds_m, planner_config.altitude_m), (lambda: None)
     log = CallLog(out_dir / "llm_calls.jsonl")
     if kind == "offline":
-        return Navigator(OfflinePlanner(), planner_config, log=log), (lambda: None)
+        return Navigator(OfflineBackend(), planner_config, log=log), (lambda: None)
     if kind == "replay":
         if not cassette:
             raise ValueError("--planner replay needs --cassette FILE (an llm_calls.jsonl)")
@@ -309,7 +309,7 @@ def run_evaluation(stories: Sequence[str], planner_kind: str, out_dir: str | Pat
     try:
         if planner_kind == "local":
             from rl_sar.llm import LLMConfig
-            from rl_sar.llm.local_server import LocalLLMServer
+            from rl_sar.llm.local.server import LocalLLMServer
             server = LocalLLMServer(local_model, log_path=out_dir / "llm_server.log")
             server.start()
             # No API key goes to a local server, whatever $OPENROUTER_API_KEY holds.

@@ -68,8 +68,8 @@ from rl_sar.llm import prompts, validation
 from rl_sar.llm.client import ChatClient, LLMError
 from rl_sar.llm.config import LLMConfig, PlannerConfig
 from rl_sar.llm.directions import DIRECTIONS, direction_vector
-from rl_sar.llm.local_models import KNOWN_MODELS, available_models
-from rl_sar.llm.local_server import LocalLLMServer, LocalServerConfig
+from rl_sar.llm.local.models import KNOWN_MODELS, available_models
+from rl_sar.llm.local.server import LocalLLMServer, LocalServerConfig
 
 logger = logging.getLogger("measure_local_llm")
 

@@ -13,8 +13,8 @@ import os
 
 import pytest
 
-from rl_sar.llm.local_models import DEFAULT_LOCAL_MODEL
-from rl_sar.llm.local_server import LocalLLMServer, missing_extra_reason
+from rl_sar.llm.local.models import DEFAULT_LOCAL_MODEL
+from rl_sar.llm.local.server import LocalLLMServer, missing_extra_reason
 
 TEST_LOCAL_MODEL = os.environ.get("RL_SAR_TEST_LOCAL_MODEL", DEFAULT_LOCAL_MODEL)
 

@@ -14,8 +14,8 @@ from llm_server import Reply, ScriptedServer, chat, closed_port_url, llama_cpp_g
 from rl_sar.llm.backend import HTTPBackend, LLMReply, LLMRequest
 from rl_sar.llm.config import PlannerConfig
 from rl_sar.llm.directions import DIRECTIONS
-from rl_sar.llm.navigator import Navigator
-from rl_sar.llm.offline import OfflinePlanner, hop_distances
+from rl_sar.llm.navigator import Navigator, hop_distances
+from rl_sar.llm.offline import OfflineBackend
 from rl_sar.llm.recorder import CallLog, read_calls
 from rl_sar.llm.validation import geometry_violations
 
@@ -40,7 +40,7 @@ def http_navigator(server, tmp_path=None, cfg=CFG, **client_overrides):
     client, sleeper = make_client(server.base_url if hasattr(server, "base_url") else server,
                                   **client_overrides)
     log = CallLog(tmp_path / "llm_calls.jsonl") if tmp_path is not None else None
-    nav = Navigator(HTTPBackend(client), cfg, log=log, rng=np.random.default_rng(0))
+    nav = Navigator(HTTPBackend(client), cfg, log=log)
     return nav, sleeper
 
 
@@ -62,7 +62,7 @@ def test_hop_distances():
 
 @pytest.mark.parametrize("direction", sorted(DIRECTIONS))
 def test_offline_mission_sweeps_to_the_boundary_target_exactly(direction):
-    nav = Navigator(OfflinePlanner(), CFG)
+    nav = Navigator(OfflineBackend(), CFG)
     plan = nav.start(f"search {direction} for a missing hiker", [2.0, -3.0, 1.5])
     assert plan.direction == direction and plan.direction_found
     segments = fly(nav, plan.start)
@@ -77,7 +77,7 @@ def test_offline_mission_sweeps_to_the_boundary_target_exactly(direction):
 
 
 def test_first_segment_is_the_papers_example():
-    nav = Navigator(OfflinePlanner(), CFG)
+    nav = Navigator(OfflineBackend(), CFG)
     nav.start("search north-east for a missing hiker", START)
     wps = nav.next_segment(START)
     d = 5 / math.sqrt(2)
@@ -85,7 +85,7 @@ def test_first_segment_is_the_papers_example():
 
 
 def test_waypoints_prompt_plans_the_full_path_at_once():
-    nav = Navigator(OfflinePlanner(), PlannerConfig(prompt="waypoints"))
+    nav = Navigator(OfflineBackend(), PlannerConfig(prompt="waypoints"))
     plan = nav.start("go west", [0.0, 3.0, 1.5])
     segments = fly(nav, plan.start)
     assert len(segments) == 1 and len(segments[0]) == 10
@@ -93,7 +93,7 @@ def test_waypoints_prompt_plans_the_full_path_at_once():
 
 
 def test_segments_follow_the_mission_line_despite_drift():
-    nav = Navigator(OfflinePlanner(), CFG)
+    nav = Navigator(OfflineBackend(), CFG)
     nav.start("north", START)
     first = nav.next_segment(START)
     drifted = first[-1] + np.array([0.4, -0.3, 0.2])  # the DQN stops near, not on, the waypoint
@@ -105,7 +105,7 @@ def test_segments_follow_the_mission_line_despite_drift():
 
 def test_far_off_the_line_re_anchors_instead_of_loosening_rules(caplog):
     caplog.set_level("INFO", logger="rl_sar.llm.navigator")
-    nav = Navigator(OfflinePlanner(), CFG)
+    nav = Navigator(OfflineBackend(), CFG)
     nav.start("north", START)
     wps = nav.next_segment([6.0, 10.0, 1.5])  # 6 m east of the line: a first hop back would be 50 deg off
     assert all(w[0] == 6.0 for w in wps)
@@ -117,7 +117,7 @@ def test_far_off_the_line_re_anchors_instead_of_loosening_rules(caplog):
 @given(x=st.floats(-50, 50), y=st.floats(-50, 50), sx=st.floats(-10, 10), sy=st.floats(-10, 10),
        direction=st.sampled_from(sorted(DIRECTIONS)), prompt=st.sampled_from(["segment", "waypoints"]))
 def test_any_position_in_the_arena_gets_valid_waypoints_or_none(x, y, sx, sy, direction, prompt):
-    nav = Navigator(OfflinePlanner(), PlannerConfig(prompt=prompt))
+    nav = Navigator(OfflineBackend(), PlannerConfig(prompt=prompt))
     nav.start(direction, [sx, sy, 1.5])
     p = np.array([x, y, 1.7])
     wps = nav.next_segment(p)
@@ -128,7 +128,7 @@ def test_any_position_in_the_arena_gets_valid_waypoints_or_none(x, y, sx, sy, di
 
 
 def test_start_and_next_segment_check_their_inputs():
-    nav = Navigator(OfflinePlanner(), CFG)
+    nav = Navigator(OfflineBackend(), CFG)
     with pytest.raises(RuntimeError, match="start"):
         nav.next_segment(START)
     with pytest.raises(ValueError, match="story"):
@@ -141,7 +141,7 @@ def test_start_and_next_segment_check_their_inputs():
 
 
 def test_no_direction_story_defaults_to_north():
-    nav = Navigator(OfflinePlanner(), CFG)
+    nav = Navigator(OfflineBackend(), CFG)
     plan = nav.start("a hiker is missing near the river", START)
     assert plan.direction == "north" and not plan.direction_found
     assert plan.boundary_target.tolist() == [0.0, 48.0, 1.5]
@@ -326,7 +326,7 @@ def test_failed_stuck_decision_becomes_skip():
 
 
 def test_stuck_checks_its_inputs():
-    nav = Navigator(OfflinePlanner(), CFG)
+    nav = Navigator(OfflineBackend(), CFG)
     nav.start("north", START)
     with pytest.raises(ValueError, match="-1"):
         nav.resolve_stuck(START, START, -1, [])
@@ -352,10 +352,11 @@ def test_an_invalid_fallback_is_never_flown():
 
 
 def test_stats_to_dict():
-    nav = Navigator(OfflinePlanner(), CFG)
+    nav = Navigator(OfflineBackend(), CFG)
     nav.start("north", START)
     fly(nav, START)
     d = nav.stats.to_dict()
-    assert d["llm_calls"] == 3 and d["hallucination_rate"] == 0.0 and d["invalid_waypoints_executed"] == 0
+    assert d["llm_calls"] == 3 and d["outputs"] == 3 and d["hallucinations"] == 0
+    assert d["invalid_waypoints_executed"] == 0
     assert set(d["hallucinations_by_rule"]) >= {"not_json", "schema", "bounds", "altitude", "duplicate",
                                                 "count", "direction"}

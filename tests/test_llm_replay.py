@@ -45,8 +45,7 @@ def record(tmp_path):
     path = tmp_path / "llm_calls.jsonl"
     with ScriptedServer(script) as server:
         client, _ = make_client(server.base_url)
-        nav = Navigator(HTTPBackend(client), PlannerConfig(), log=CallLog(path, episode=7),
-                        rng=np.random.default_rng(0))
+        nav = Navigator(HTTPBackend(client), PlannerConfig(), log=CallLog(path, episode=7))
         flown = session(nav)
     return path, flown, nav.stats
 
@@ -60,7 +59,7 @@ def test_replay_reproduces_waypoints_decisions_and_stats(tmp_path):
 
     replay = ReplayBackend(path)
     out_log = CallLog(tmp_path / "replayed" / "llm_calls.jsonl")
-    nav = Navigator(replay, PlannerConfig(), log=out_log, rng=np.random.default_rng(0))
+    nav = Navigator(replay, PlannerConfig(), log=out_log)
     assert session(nav) == flown
     assert replay.remaining == 0
     assert nav.stats.to_dict() == stats.to_dict()

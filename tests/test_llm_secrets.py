@@ -30,8 +30,7 @@ def test_the_key_is_sent_as_bearer_and_appears_in_no_output(tmp_path, caplog):
     log_path = tmp_path / "llm_calls.jsonl"
     with ScriptedServer(script) as server:
         client, _ = make_client(server.base_url, read_timeout_s=0.3, max_attempts=3)
-        nav = Navigator(HTTPBackend(client), PlannerConfig(segment_length_m=5.0), log=CallLog(log_path),
-                        rng=np.random.default_rng(0))
+        nav = Navigator(HTTPBackend(client), PlannerConfig(segment_length_m=5.0), log=CallLog(log_path))
         texts += [repr(client), repr(nav), repr(nav.backend), repr(client.config), str(vars(client.config))]
         nav.start("search north", [0.0, 0.0, 1.5])
         p = np.array([0.0, 0.0, 1.5])

@@ -11,8 +11,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from rl_sar.llm.config import PlannerConfig
-from rl_sar.llm.validation import (NotJSON, RuleCounts, extract_json, response_format, validate_stuck,
+from rl_sar.llm.navigator import NavigatorStats
+from rl_sar.llm.validation import (NotJSON, extract_json, response_format, validate_stuck,
                                    validate_waypoints)
+from rl_sar.metrics import summarize_llm
 
 CFG = PlannerConfig()
 NORTH = (0.0, 1.0, 0.0)
@@ -179,16 +181,18 @@ def test_invalid_stuck_decisions(text, rules):
 
 
 def test_rule_counts():
-    counts = RuleCounts()
-    counts.add(check(wp(GOOD)))
-    counts.add(check("```" + wp(GOOD) + "```"))
-    counts.add(check("nope"))
-    counts.add(validate_stuck('{"decision": "x"}'))
+    # The navigator's stats are the one tally of verdicts; metrics.summarize_llm the one rate.
+    counts = NavigatorStats()
+    counts.count(check(wp(GOOD)))
+    counts.count(check("```" + wp(GOOD) + "```"))
+    counts.count(check("nope"))
+    counts.count(validate_stuck('{"decision": "x"}'))
     assert (counts.outputs, counts.hallucinations) == (4, 3)
-    assert counts["format"] == 1 and counts["not_json"] == 1 and counts["schema"] == 1
-    assert counts.to_dict()["bounds"] == 0 and counts.rate == 0.75
-    assert set(counts.to_dict()) >= {"not_json", "schema", "bounds", "altitude", "duplicate", "count",
-                                     "direction"}
+    assert counts.by_rule["format"] == 1 and counts.by_rule["not_json"] == 1 and counts.by_rule["schema"] == 1
+    assert counts.to_dict()["hallucinations_by_rule"]["bounds"] == 0
+    rate = summarize_llm([], counts.outputs, counts.hallucinations, counts.by_rule, 0)["hallucination_rate"]
+    assert rate == 0.75
+    assert set(counts.by_rule) >= {"not_json", "schema", "bounds", "altitude", "duplicate", "count", "direction"}
 
 
 def test_response_format_is_strict_json_schema():

@@ -21,8 +21,8 @@ from rl_sar.dqn.agent import CHECKPOINT_FORMAT, DQNAgent, save_atomic
 from rl_sar.env.sar_env import SAREnv
 from rl_sar.evaluation import EvalConfig, default_checkpoint, run_evaluation
 from rl_sar.llm.config import LLMConfig, PlannerConfig
-from rl_sar.llm.local_models import DEFAULT_LOCAL_MODEL, model_label
-from rl_sar.llm.local_server import missing_extra_reason
+from rl_sar.llm.local.models import DEFAULT_LOCAL_MODEL, model_label
+from rl_sar.llm.local.server import missing_extra_reason
 from rl_sar.llm.recorder import read_calls
 from rl_sar.llm.validation import validate_stuck, validate_waypoints
 from rl_sar.mission import MissionConfig

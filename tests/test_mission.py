@@ -93,10 +93,11 @@ def test_stuck_resolution_skips_an_unreachable_waypoint():
 def test_stuck_detector_counts_steps_without_progress_and_bounds_the_continues():
     stuck = StuckDetector(patience=3, progress_eps_m=0.3, max_continues=1)
     stuck.start(10.0)
-    assert [stuck.observe(d) for d in (9.8, 9.6, 9.5)] == [False, False, True]  # 0.5 m in 3 steps: stuck
+    assert [stuck.observe(d) for d in (9.8, 9.75, 9.72)] == [False, False, True]  # 0.28 m in 3 steps: stuck
     assert stuck.steps == 3
     stuck.start(10.0)
-    assert [stuck.observe(d) for d in (9.6, 9.5, 9.4, 9.2)] == [False, False, False, False]  # 0.4 m is progress
+    # 0.4 m closer than ever is progress (the count restarts); 0.1 m steps are not, until they add up.
+    assert [stuck.observe(d) for d in (9.6, 9.5, 9.4, 9.2)] == [False, False, False, False]
     assert stuck.after("continue") == "continue"  # the count starts again from here
     assert stuck.steps == 0 and stuck.best == 9.2
     assert [stuck.observe(d) for d in (9.1, 9.0, 9.0)] == [False, False, True]

@@ -2,7 +2,8 @@
 
 ``Navigator`` turns a story into validated waypoint segments and stuck decisions, talking to
 a ``Backend``: ``HTTPBackend`` (any OpenAI-compatible endpoint, through ``ChatClient``),
-``OfflinePlanner`` (no network) or ``ReplayBackend`` (a recorded ``llm_calls.jsonl``).
+``OfflineBackend`` (no network) or ``ReplayBackend`` (a recorded ``llm_calls.jsonl``).
+``rl_sar.llm.local`` starts a small model on this machine for ``HTTPBackend`` to talk to.
 Nothing here imports the simulator or the DQN.
 """
 
@@ -12,17 +13,16 @@ from rl_sar.llm.client import (AttemptRecord, ChatClient, ChatResult, LLMConnect
 from rl_sar.llm.config import LLMConfig, PlannerConfig
 from rl_sar.llm.directions import DIRECTIONS, DirectionParse, boundary_target, parse_direction
 from rl_sar.llm.navigator import MissionPlan, Navigator, NavigatorStats
-from rl_sar.llm.offline import OfflinePlanner
+from rl_sar.llm.offline import OfflineBackend
 from rl_sar.llm.recorder import CallLog, read_calls
 from rl_sar.llm.replay import CassetteMismatch, ReplayBackend
-from rl_sar.llm.validation import (RuleCounts, StuckVerdict, WaypointVerdict, validate_stuck,
-                                   validate_waypoints)
+from rl_sar.llm.validation import StuckVerdict, WaypointVerdict, validate_stuck, validate_waypoints
 
 __all__ = [
     "AttemptRecord", "Backend", "CallLog", "CassetteMismatch", "ChatClient", "ChatResult", "DIRECTIONS",
     "DirectionParse", "HTTPBackend", "LLMConfig", "LLMConnectionError", "LLMError", "LLMHTTPError",
     "LLMReply", "LLMRequest", "LLMResponseError", "LLMTimeoutError", "MissionPlan", "Navigator",
-    "NavigatorStats", "OfflinePlanner", "PlannerConfig", "ReplayBackend", "RuleCounts", "StuckVerdict",
+    "NavigatorStats", "OfflineBackend", "PlannerConfig", "ReplayBackend", "StuckVerdict",
     "WaypointVerdict", "boundary_target", "parse_direction", "read_calls", "validate_stuck",
     "validate_waypoints",
 ]

@@ -1,7 +1,7 @@
 """What the navigator asks a planner backend, what it gets back, and the HTTP backend.
 
 Three backends answer the same ``LLMRequest``: ``HTTPBackend`` (a real model behind an
-OpenAI-compatible endpoint), ``rl_sar.llm.offline.OfflinePlanner`` (the ideal answer computed
+OpenAI-compatible endpoint), ``rl_sar.llm.offline.OfflineBackend`` (the ideal answer computed
 from the request's numbers) and ``rl_sar.llm.replay.ReplayBackend`` (a recorded session). The
 navigator never knows which one it talks to: every reply goes through the same validator.
 """
@@ -9,12 +9,11 @@ navigator never knows which one it talks to: every reply goes through the same v
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Literal, Optional, Protocol, runtime_checkable
+from typing import Any, Literal, Optional, Protocol, get_args, runtime_checkable
 
 from rl_sar.llm.client import AttemptRecord, ChatClient
 
 RequestKind = Literal["segment", "waypoints", "stuck"]
-KINDS = ("segment", "waypoints", "stuck")
 
 
 @dataclass(frozen=True)
@@ -31,8 +30,8 @@ class LLMRequest:
     """The strict JSON-schema response_format the reply must match; sent only when the backend is set to."""
 
     def __post_init__(self) -> None:
-        if self.kind not in KINDS:
-            raise ValueError(f"kind must be one of {KINDS}, got {self.kind!r}")
+        if self.kind not in get_args(RequestKind):
+            raise ValueError(f"kind must be one of {get_args(RequestKind)}, got {self.kind!r}")
         if not self.messages:
             raise ValueError("messages must not be empty")
 

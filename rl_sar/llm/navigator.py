@@ -15,7 +15,7 @@ through the drone, parallel to the old one, with a new boundary target; the vali
 are never loosened to fit.
 
 Failures (paper 5.2, "Fallback Strategies"). An invalid reply is asked again with the same
-prompt, up to ``invalid_retries`` calls; then the offline planner's answer is flown instead.
+prompt, up to ``invalid_retries`` calls; then the offline backend's answer is flown instead.
 A transport failure (server down, timeout, 401) falls back at once: the client has already
 retried what can be retried. A stuck decision that fails becomes ``skip``. The mission never
 crashes on an LLM failure; only ``CassetteMismatch`` (a replay that diverged) propagates. The
@@ -25,6 +25,7 @@ fallback passes the same validator, and every waypoint is checked once more on i
 from __future__ import annotations
 
 import logging
+import math
 from dataclasses import dataclass, field
 from typing import Any, Callable, Optional, Sequence
 
@@ -35,7 +36,7 @@ from rl_sar.llm.backend import Backend, LLMReply, LLMRequest
 from rl_sar.llm.client import LLMError, LLMHTTPError
 from rl_sar.llm.config import PlannerConfig
 from rl_sar.llm.directions import DirectionParse, Mention, boundary_target, parse_direction
-from rl_sar.llm.offline import OfflinePlanner, hop_distances
+from rl_sar.llm.offline import OfflineBackend
 from rl_sar.llm.recorder import CallLog
 from rl_sar.llm.replay import CassetteMismatch
 from rl_sar.llm.validation import (WAYPOINT_RULES, StuckVerdict, WaypointVerdict, geometry_violations,
@@ -66,7 +67,10 @@ class MissionPlan:
 
 @dataclass
 class NavigatorStats:
-    """LLM usage over the navigator's life (all missions), for metrics.json."""
+    """LLM usage over the navigator's life (all missions), for metrics.json.
+
+    Counts only: the hallucination rate of these counts is ``rl_sar.metrics.summarize_llm``'s.
+    """
 
     llm_calls: int = 0
     """Backend calls made (each retry of a prompt is a call)."""
@@ -91,18 +95,12 @@ class NavigatorStats:
         for rule in verdict.rules:
             self.by_rule[rule] = self.by_rule.get(rule, 0) + 1
 
-    @property
-    def hallucination_rate(self) -> float:
-        """Hallucinations / outputs (0 with no outputs)."""
-        return self.hallucinations / self.outputs if self.outputs else 0.0
-
     def to_dict(self) -> dict[str, Any]:
         return {
             "llm_calls": self.llm_calls,
             "latencies_s": list(self.latencies_s),
             "outputs": self.outputs,
             "hallucinations": self.hallucinations,
-            "hallucination_rate": self.hallucination_rate,
             "hallucinations_by_rule": dict(self.by_rule),
             "fallbacks": self.fallbacks,
             "transport_errors": self.transport_errors,
@@ -123,20 +121,17 @@ class _Segment:
 class Navigator:
     """The LLM mission planner the mission controller talks to.
 
-    ``backend`` answers the prompts (HTTPBackend, OfflinePlanner, ReplayBackend); ``log`` records
-    every call to llm_calls.jsonl. ``rng`` is accepted for the mission controller's uniform
-    interface; nothing here is random (the fallback is deterministic, so a replay is exact), so
-    it is kept but never drawn from. Stats accumulate over missions; ``start`` begins a new one.
+    ``backend`` answers the prompts (HTTPBackend, OfflineBackend, ReplayBackend); ``log`` records
+    every call to llm_calls.jsonl. Nothing here is random: the fallback is deterministic, so a
+    replay is exact. Stats accumulate over missions; ``start`` begins a new one.
     """
 
     def __init__(self, backend: Backend, planner_config: PlannerConfig = PlannerConfig(), *,
-                 log: Optional[CallLog] = None, rng: Optional[np.random.Generator] = None,
-                 fallback: Optional[Backend] = None) -> None:
+                 log: Optional[CallLog] = None, fallback: Optional[Backend] = None) -> None:
         self.backend = backend
         self.config = planner_config
         self.log = log
-        self.rng = rng
-        self.fallback = fallback if fallback is not None else OfflinePlanner()
+        self.fallback = fallback if fallback is not None else OfflineBackend()
         self.stats = NavigatorStats()
         self.plan: Optional[MissionPlan] = None
         self._origin = np.zeros(3)
@@ -231,7 +226,7 @@ class Navigator:
         return _Segment(line_point, hop_distances(seg, cfg.spacing_m, cfg.min_hop_m), end, remaining)
 
     def _ideal(self, segment: _Segment) -> np.ndarray:
-        return np.array(OfflinePlanner.waypoints(self._context(np.zeros(3), segment)))
+        return np.array(OfflineBackend.waypoints(self._context(np.zeros(3), segment)))
 
     def _offset_from_line(self, p: np.ndarray) -> float:
         rel = p[:2] - self._origin[:2]
@@ -380,6 +375,20 @@ class Navigator:
         if self.plan is None:
             raise RuntimeError("call Navigator.start(story, start_pos) before asking for waypoints")
         return self.plan
+
+
+def hop_distances(segment_dist: float, spacing: float, min_hop: float) -> list[float]:
+    """Distances from the segment start of each waypoint: spacing, 2 spacing, ..., segment_dist.
+
+    A remainder shorter than ``min_hop`` is merged into the hop before it, so that no hop is
+    too short for the DQN to count as a move (the last hop is then at most spacing + min_hop).
+    """
+    if not (segment_dist > 0 and spacing > 0):
+        raise ValueError(f"segment_dist and spacing must be > 0, got {segment_dist}, {spacing}")
+    n = max(1, math.ceil(segment_dist / spacing - 1e-9))
+    if n > 1 and segment_dist - (n - 1) * spacing < min_hop:
+        n -= 1
+    return [i * spacing for i in range(1, n)] + [segment_dist]
 
 
 def _point(value: Sequence[float], name: str) -> np.ndarray:

@@ -1,8 +1,8 @@
-"""The offline planner: the answer an ideal LLM would give, computed from the prompt's numbers.
+"""The offline backend: the answer an ideal LLM would give, computed from the prompt's numbers.
 
-It needs no network and no key, so it is ``eval.py``'s default planner, the navigator's fallback
-when the LLM fails (paper 5.2, "Fallback Strategies") and what the tests fly. It reads the
-request's ``context`` (the numbers the prompt was filled from), not the prompt text, and
+It needs no network and no key, so it is the backend of ``eval.py``'s default planner
+(``--planner offline``), the navigator's fallback when the LLM fails (paper 5.2, "Fallback
+Strategies") and what the tests fly. It reads the request's ``context`` (the numbers the prompt was filled from), not the prompt text, and
 returns JSON text, so its replies go through the same validator as a model's.
 
 Waypoints: along the direction at ``spacing_m``, the last one exactly at the segment end, as
@@ -15,35 +15,20 @@ slow one, and skipping is the choice that cannot loop forever.
 from __future__ import annotations
 
 import json
-import math
 
 import numpy as np
 
 from rl_sar.llm.backend import LLMReply, LLMRequest
 
 
-def hop_distances(segment_dist: float, spacing: float, min_hop: float) -> list[float]:
-    """Distances from the segment start of each waypoint: spacing, 2 spacing, ..., segment_dist.
-
-    A remainder shorter than ``min_hop`` is merged into the hop before it, so that no hop is
-    too short for the DQN to count as a move (the last hop is then at most spacing + min_hop).
-    """
-    if not (segment_dist > 0 and spacing > 0):
-        raise ValueError(f"segment_dist and spacing must be > 0, got {segment_dist}, {spacing}")
-    n = max(1, math.ceil(segment_dist / spacing - 1e-9))
-    if n > 1 and segment_dist - (n - 1) * spacing < min_hop:
-        n -= 1
-    return [i * spacing for i in range(1, n)] + [segment_dist]
-
-
-class OfflinePlanner:
+class OfflineBackend:
     """Deterministic backend: geometry in, the ideal JSON reply out."""
 
     name = "offline"
-    model = "offline-planner"
+    model = "offline-planner"  # the name llm_calls.jsonl records (and replays match on); kept as recorded
 
     def __repr__(self) -> str:
-        return "OfflinePlanner()"
+        return "OfflineBackend()"
 
     def complete(self, request: LLMRequest) -> LLMReply:
         if request.kind == "stuck":

@@ -20,7 +20,8 @@ waypoint reply, these rules (their names are the keys of the hallucination count
 A stuck decision reply is checked for ``not_json``, ``format`` and ``schema`` (a ``decision``
 of skip, continue or abort; case, surrounding blanks and extra keys are tolerated).
 
-A hallucination is a reply that broke at least one rule, counted before any repair.
+A hallucination is a reply that broke at least one rule, counted before any repair
+(``Navigator.stats`` counts them, ``rl_sar.metrics.summarize_llm`` turns the counts into the rate).
 Hops are measured in the horizontal plane: altitude has its own rule.
 """
 
@@ -29,8 +30,7 @@ from __future__ import annotations
 import json
 import math
 import re
-from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any, Iterable, Optional, Sequence
 
 import jsonschema
@@ -293,37 +293,3 @@ def validate_stuck(text: str) -> StuckVerdict:
         return StuckVerdict(False, None, _ordered(broken, STUCK_RULES), False)
     rules = _ordered(broken, STUCK_RULES)
     return StuckVerdict(True, decision, rules, bool(rules))
-
-
-# ---------------------------------------------------------------------------------------------
-# Counting
-# ---------------------------------------------------------------------------------------------
-
-@dataclass
-class RuleCounts:
-    """Hallucination counts per rule over many validated replies."""
-
-    outputs: int = 0
-    """Replies validated."""
-    hallucinations: int = 0
-    """Replies that broke at least one rule."""
-    by_rule: Counter = field(default_factory=Counter)
-    """Rule name -> replies that broke it."""
-
-    def add(self, verdict: WaypointVerdict | StuckVerdict) -> None:
-        """Count one validated reply."""
-        self.outputs += 1
-        self.hallucinations += int(verdict.hallucination)
-        self.by_rule.update(verdict.rules)
-
-    def __getitem__(self, rule: str) -> int:
-        return self.by_rule[rule]
-
-    @property
-    def rate(self) -> float:
-        """Hallucinations / outputs (0 when nothing was validated)."""
-        return self.hallucinations / self.outputs if self.outputs else 0.0
-
-    def to_dict(self) -> dict[str, int]:
-        """Every rule -> count, zeros included, in WAYPOINT_RULES order."""
-        return {rule: int(self.by_rule[rule]) for rule in WAYPOINT_RULES}

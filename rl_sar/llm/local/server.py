@@ -10,7 +10,7 @@ server from the main thread or from a thread that outlives it.) The server's std
     with LocalLLMServer("smollm2-135m") as server:
         client = ...(base_url=server.base_url, model=server.model_name)
 
-By hand: ``python -m rl_sar.llm.local_server --model smollm2-135m --port 8080`` serves until Ctrl-C and
+By hand: ``python -m rl_sar.llm.local.server --model smollm2-135m --port 8080`` serves until Ctrl-C and
 prints the ``--base-url`` to give ``eval.py --planner llm``.
 
 Structured output: this llama-cpp-python server (0.3.x) constrains replies to a JSON schema with
@@ -20,6 +20,10 @@ refuses OpenAI's ``{"type": "json_schema", "json_schema": {...}}``: its request 
 that retries 5xx would repeat it (``ChatClient`` does not: it recognises that rejection).
 ``LocalLLMServer.llm_config()`` therefore sets ``LLMConfig.schema_style="json_object"``, and the
 client sends the schema in this server's form. See ``scripts/measure_local_llm.py``.
+
+The module is a little over the project's ~450-line aim on purpose: a child process's lifecycle
+(environment, start, readiness, stop, orphan protection, the command line) is one concept, and
+splitting it would scatter the guarantees above over several files.
 """
 
 from __future__ import annotations
@@ -43,7 +47,7 @@ from typing import IO, TYPE_CHECKING, Optional, Union
 
 import httpx
 
-from rl_sar.llm.local_models import DEFAULT_LOCAL_MODEL, default_chat_format, model_label, resolve_model
+from rl_sar.llm.local.models import DEFAULT_LOCAL_MODEL, default_chat_format, model_label, resolve_model
 
 if TYPE_CHECKING:
     from rl_sar.llm.config import LLMConfig
@@ -69,7 +73,7 @@ class LocalServerConfig:
     """How to run the local llama.cpp server (one process, one model)."""
 
     model: str = DEFAULT_LOCAL_MODEL
-    """Known model name (see rl_sar.llm.local_models.KNOWN_MODELS) or path to a .gguf file."""
+    """Known model name (see rl_sar.llm.local.models.KNOWN_MODELS) or path to a .gguf file."""
     host: str = "127.0.0.1"
     """Address the server listens on; keep it on loopback, the server has no authentication."""
     port: int = 0
@@ -122,7 +126,7 @@ def missing_extra_reason(model: Union[str, os.PathLike, None] = None) -> Optiona
     Checks only what is installed (nothing is imported or started): the server's modules and, for a
     known model name, its model package. A .gguf path is not checked here (resolve_model does).
     """
-    from rl_sar.llm.local_models import KNOWN_MODELS, missing_packages
+    from rl_sar.llm.local.models import KNOWN_MODELS, missing_packages
 
     missing = missing_server_modules()
     if missing:
@@ -420,12 +424,12 @@ def _signal_group(pgid: int, sig: int) -> None:
 
 
 def main(argv: Optional[list[str]] = None) -> int:
-    """Serve a local model until Ctrl-C: ``python -m rl_sar.llm.local_server --model NAME|PATH [--port N]``."""
+    """Serve a local model until Ctrl-C: ``python -m rl_sar.llm.local.server --model NAME|PATH [--port N]``."""
     from rl_sar.cli_args import add_dataclass_args, dataclass_from_args
-    from rl_sar.llm.local_models import KNOWN_MODELS, available_models
+    from rl_sar.llm.local.models import KNOWN_MODELS, available_models
 
     parser = argparse.ArgumentParser(
-        prog="python -m rl_sar.llm.local_server",
+        prog="python -m rl_sar.llm.local.server",
         description="Serve a small GGUF model with llama.cpp on an OpenAI-compatible API until Ctrl-C. "
         f"Known models: {', '.join(KNOWN_MODELS)} (installed: {', '.join(available_models()) or 'none'}).",
     )
