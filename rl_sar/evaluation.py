@@ -1,4 +1,4 @@
-"""The evaluation protocol of paper 6.4 and DESIGN.md: paired episodes, mission metrics, outputs, figures.
+"""The evaluation protocol of paper 6.4: paired episodes, mission metrics, outputs, figures.
 
 Per episode, from the evaluation seed and the episode's index: a new arena
 (seed ``EVAL_ARENA_SEED_BASE + 1000 * seed + index``: neither a training nor a
@@ -49,7 +49,7 @@ def default_checkpoint() -> Path:
 
 @dataclass(frozen=True)
 class EvalConfig:
-    """The placement of starts and victims (DESIGN.md, "Evaluation protocol")."""
+    """The placement of starts and victims (docs/architecture.md, "Evaluation protocol")."""
 
     episodes: int = 20
     """Episodes per story (paper 6.4: 20), episodes."""
@@ -200,7 +200,7 @@ def evaluate_story(story: str, planner, env: SAREnv, controller: MissionControll
 
 def summarize(story: str, direction: str, planner_kind: str, records: Sequence[EpisodeRecord],
               nav_stats: Optional[dict], cfg: EvalConfig, mission: MissionConfig, extra: dict) -> dict:
-    """metrics.json: every key of DESIGN.md's contract, plus what the numbers were measured on."""
+    """metrics.json: every key of its contract (docs/architecture.md), plus what the numbers were measured on."""
     ep = summarize_episodes(records)
     stats = nav_stats or {"latencies_s": [], "outputs": 0, "hallucinations": 0, "hallucinations_by_rule": {},
                           "fallbacks": 0, "invalid_waypoints_executed": 0}

@@ -1,6 +1,6 @@
 """Evaluation figures (matplotlib, PNG): 2-D trajectories over the obstacle map (paper Fig. 6),
 3-D trajectories (Fig. 10), the LLM latency histogram (Fig. 12). Detection snapshots
-(Fig. 8) are written by the mission controller."""
+(Fig. 8) are written during the mission, by ``rl_sar.mission.Lookout``."""
 
 from __future__ import annotations
 

@@ -1,8 +1,9 @@
-"""The layering rule of DESIGN.md, read from the source (ast) and checked at import time.
+"""The layering rule of docs/architecture.md, read from the source (ast) and checked at import time.
 
 env imports nothing from dqn, llm or mission; llm knows nothing of PyBullet, torch or the env; dqn sees
-spaces and arrays, never the env. The trainer (``rl_sar/dqn/trainer.py``) is where the DQN meets the env
-(DESIGN.md's data flow), so it alone may import the env's public factory ``rl_sar.env.vector``.
+spaces and arrays, never the env. The trainer (``rl_sar/dqn/trainer.py``) is where the DQN meets the env,
+so it alone may import the env's public factory ``rl_sar.env.vector``. The measurements (``grid``,
+``metrics``) are numbers in, numbers out: they import no layer and no simulator.
 """
 
 from __future__ import annotations
@@ -135,8 +136,20 @@ def test_dqn_never_reaches_the_env_except_the_trainer_through_its_factory():
     assert violations(trainer, ["rl_sar.env"], transitive=False, allowed=TRAINER_MAY_IMPORT) == []
 
 
+def test_grid_and_metrics_import_no_layer_and_no_simulator():
+    files = [PACKAGE_ROOT / "grid.py", PACKAGE_ROOT / "metrics.py"]
+    assert violations(files, ["pybullet", "torch", "rl_sar.env", "rl_sar.dqn", "rl_sar.llm", "rl_sar.mission"]) == []
+
+
+def test_the_local_model_code_stays_out_of_the_planner():
+    # Process and packaging code (rl_sar.llm.local) is imported by the evaluation, never by the planner.
+    planner = [f for f in modules_under("llm") if "local" not in f.relative_to(PACKAGE_ROOT).parts]
+    assert violations(planner, ["rl_sar.llm.local"]) == []
+
+
 @pytest.mark.parametrize("module, forbidden", [
-    ("rl_sar.llm", ("pybullet", "torch", "rl_sar.env")),
+    ("rl_sar.llm", ("pybullet", "torch", "rl_sar.env", "rl_sar.llm.local")),
+    ("rl_sar.grid", ("pybullet", "torch", "rl_sar.env", "rl_sar.llm")),
     ("rl_sar.env.vector", ("rl_sar.dqn", "rl_sar.llm", "rl_sar.mission")),
 ])
 def test_importing_a_layer_loads_nothing_forbidden(module, forbidden):

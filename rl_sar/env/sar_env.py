@@ -33,65 +33,72 @@ class SAREnv(gym.Env):
     """A kinematic sphere drone flying to goals through a procedural forest-and-village arena.
 
     ## Description
-    The arena (paper 6.1) is 100 m x 100 m with trees (trunk and canopy), rocks,
-    fallen logs, buildings and small artificial obstacles (crates, posts,
-    barriers, barrels), drawn from a seed; boundary walls at +-50 m are coloured
-    per side (N red, E green, S blue, W yellow; text labels in the GUI); the
-    ground is a collision-enabled box. The drone is a kinematic sphere (radius
-    0.3 m, mass 1 kg) starting at 1.5 m. Victims (magenta cylinders of human
-    size) stand where ``reset(options={"victims": ...})`` puts them.
+    The arena (paper 6.1) is ``arena_size_m`` (default 100) metres square with
+    trees (trunk and canopy), rocks, fallen logs, buildings and small artificial
+    obstacles (crates, posts, barriers, barrels), drawn from a seed; boundary
+    walls at +-arena_size_m/2 are coloured per side (N red, E green, S blue,
+    W yellow; text labels in the GUI); the ground is a collision-enabled box.
+    The drone is a kinematic sphere (``drone_radius_m`` (default 0.3), mass
+    ``drone_mass_kg`` (default 1.0)) starting at ``altitude_m`` (default 1.5).
+    Victims (magenta cylinders of human size) stand where
+    ``reset(options={"victims": ...})`` puts them.
 
-    Building an arena takes about 0.1 s, so a reset draws a new start and goal
-    in the current arena, and a new arena is built when ``reset`` gets a seed
-    (or ``options["arena_seed"]``) and otherwise every ``arena_every``
-    episodes. The default of 25 was measured: rebuilding every episode costs
-    about a third of training throughput for no gain on unseen validation
-    arenas, while over a 1M-step run 25 still shows the agent several
-    thousand different arenas (see the README's "Choices" section).
+    Building an arena takes about 0.25 s (0.21-0.28 s measured on a 2-core
+    CPU), against under 1 ms for a reset in the current one. So a reset draws
+    a new start and goal in the current arena, and a new arena is built when
+    ``reset`` gets a seed (or ``options["arena_seed"]``) and otherwise every
+    ``arena_every`` (default 100) episodes (the README's "Choices" section,
+    "Arenas").
 
     ## Action Space
     ``Discrete(7)`` (``action_set="xyz7"``, the paper's 6.2): 0 hover, 1 +X
     (east), 2 -X, 3 +Y (north), 4 -Y, 5 +Z, 6 -Z, as world-frame velocity
-    commands of ``speed_mps`` held for ``action_repeat`` physics steps at
-    ``physics_hz`` (defaults: 3 m/s for 24 steps at 240 Hz, i.e. 0.1 s and
-    0.3 m a step, less than the goal's 1 m diameter, so the goal cannot be
-    jumped over; success is also tested on the whole flown segment). Z moves
-    stay inside ``altitude_band_m`` (default 1.0-2.0 m): a Z action at the
+    commands of ``speed_mps`` (default 3.0) held for ``action_repeat``
+    (default 24) physics steps at ``physics_hz`` (default 240.0), i.e. 0.1 s
+    and 0.3 m a step, less than the goal's 1 m diameter, so the goal cannot be
+    jumped over (success is also tested on the whole flown segment). Z moves
+    stay inside ``altitude_band_m`` (default 1.0-2.0): a Z action at the
     band's edge leaves the altitude unchanged. ``action_set="body9"`` gives
     ``Discrete(9)`` (section 2.3): forward, back, right, left, up, down in the
     body frame, yaw+, yaw- at ``yaw_rate_dps``, hover.
 
     ## Observation Space
-    ``Box(38,)`` float32: 36 LiDAR ranges / 2 m in [0, 1] (1.0: nothing in
-    range; planar rays at the drone's height, one ``rayTestBatch``), the goal
-    distance / ``distance_scale_m`` clipped to [0, 1], and the relative bearing
-    to the goal / pi in [-1, 1] (relative to the body's heading; with xyz7 the
+    ``Box(n_rays + 2,)`` float32, 38 by default: ``n_rays`` (default 36) LiDAR
+    ranges / ``lidar_range_m`` (default 2.0) in [0, 1] (1.0: nothing in range;
+    planar rays at the drone's height, one ``rayTestBatch``), the goal distance
+    / ``distance_scale_m`` (default 10.0) clipped to [0, 1], and the relative
+    bearing to the goal / pi in [-1, 1] (relative to the body's heading; with xyz7 the
     body never turns, so it is the world-frame bearing, 0 = east). The rest of
     the paper's state s_t (2.2) is in ``info``: ``position`` p_t,
     ``orientation`` o_t (quaternion), ``direction_vector`` D_t (unit vector to
     the goal), ``lidar`` (raw ranges, m), ``goal`` w_t and ``distance`` d_t.
 
     ## Rewards
-    Paper 2.4: r_t = (d_{t-1} - d_t) + P(l_t) + C c_t + R_success s_t, with
+    Paper 2.4 plus a step cost: r_t = w (d_{t-1} - d_t) + P(l_t) + C c_t +
+    R_success s_t + ``step_penalty``, with w = ``progress_weight`` (default 1.0),
     P(l_t) = -proximity_penalty * clip((threshold - min l_t) / (threshold -
-    radius), 0, 1) (0 beyond ``proximity_threshold_m``, the full penalty when
-    an obstacle touches the drone), C = ``collision_penalty`` and R_success =
-    ``success_reward``. Each term is in ``info["reward_terms"]``.
+    radius), 0, 1) (0 beyond ``proximity_threshold_m`` (default 1.0), the full
+    ``proximity_penalty`` (default 0.2) when an obstacle touches the drone),
+    C = ``collision_penalty`` (default -10.0) on a collision or on leaving the
+    arena, R_success = ``success_reward`` (default 10.0) and ``step_penalty``
+    (default -0.3) on every step, the one departure from the paper (README,
+    "Choices"). Each term is in ``info["reward_terms"]`` under progress,
+    proximity, collision, success and step.
 
     ## Starting State
     ``reset()`` without options: a random start at ``altitude_m`` with
     ``spawn_clearance_m`` of free space around the drone, and a goal at a
-    distance drawn from ``goal_distance_m`` (3-10 m) with the same clearance,
-    both from ``self.np_random``. ``options`` may give ``start`` and ``goal``
+    distance drawn from ``goal_distance_m`` (default 3.0-10.0) with the same
+    clearance, both from ``self.np_random``. ``options`` may give ``start`` and ``goal``
     ((x, y) or (x, y, z)), ``victims`` (list of (x, y)), ``arena_seed``,
     ``start_yaw`` (rad) and ``world`` (a hand-made :class:`World`, built in place of a drawn arena). The
     goal can also change during an episode with :meth:`set_goal` (the mission
     controller does this).
 
     ## Episode End
-    Terminated on success (within ``goal_radius_m`` of the goal), collision
-    (any contact), or out of bounds (the drone's sphere reaching the
-    boundary's plane at +-50 m). Truncated at the step limit
+    Terminated on success (within ``goal_radius_m`` (default 0.5) of the
+    goal), collision (any contact), or out of bounds (the drone's sphere reaching the
+    boundary's plane at +-arena_size_m/2). Truncated at the step limit
     (``max_episode_steps``, 200 by registration). ``info["termination_reason"]``
     is ``success``, ``collision``, ``out_of_bounds`` or ``timeout`` on the last
     step of an episode, and absent before.

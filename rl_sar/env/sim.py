@@ -1,9 +1,10 @@
 """PyBullet side of the arena: one client, the bodies of a :class:`World`, the kinematic drone.
 
-Speed comes from how static obstacles are represented (``shared/perf-baseline.md``,
-section 2): shapes are grouped by location into compound bodies of at most 16
-shapes (``createCollisionShapeArray`` silently drops shapes past 16), which
-makes collision queries about 4x cheaper than one body per shape. The drone is
+Speed comes from how static obstacles are represented: shapes are grouped by
+location into compound bodies of at most 16 shapes (``createCollisionShapeArray``
+silently drops shapes past 16). Measured on a 2-core CPU in a 400-body test arena
+(same geometry both ways), a contact query took 10 us with 31 compound bodies
+against 38 us with one body per shape, and a ``stepSimulation`` 6 us against 219 us. The drone is
 kinematic: it is placed with ``resetBasePositionAndOrientation`` and contacts
 are found with one ``performCollisionDetection``; gravity and dynamics play no
 part, so ``stepSimulation`` is never needed.

@@ -26,7 +26,7 @@ from rl_sar.config import EnvConfig
 
 Shape = Literal["cylinder", "box", "sphere"]
 
-# One colour per wall so the camera can tell them apart (issue 2); the GUI adds text labels.
+# One colour per wall so that the camera tells the walls apart (a camera frame has no text); the GUI adds text labels.
 WALL_COLOURS: dict[str, tuple[float, float, float, float]] = {
     "N": (0.85, 0.15, 0.15, 1.0),  # red
     "E": (0.15, 0.65, 0.20, 1.0),  # green
