@@ -1,0 +1,106 @@
+"""What the docs say about the code, checked against the code: defaults, paths, sizes."""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import importlib
+import importlib.util
+import inspect
+import re
+from pathlib import Path
+
+import pytest
+
+from rl_sar.config import EnvConfig
+from rl_sar.env.sar_env import SAREnv
+from rl_sar.mission import MissionController
+
+REPO = Path(__file__).resolve().parents[1]
+DOCS = [REPO / "README.md", REPO / "docs" / "architecture.md", REPO / "runs" / "README.md"]
+LONG_MODULE_LINES = 450
+SCREEN_LINES = 30
+
+
+def _value(text: str):
+    """A default as the docstring writes it: a number, or a range "lo-hi" for a pair."""
+    lo_hi = re.fullmatch(r"(-?[\d.]+)-([\d.]+)", text)
+    if lo_hi:
+        return tuple(float(v) for v in lo_hi.groups())
+    return float(text)
+
+
+def test_sar_env_docstring_gives_the_config_defaults():
+    claims = re.findall(r"``(\w+)`` \(default ([-\d.]+(?:-[\d.]+)?)\)", SAREnv.__doc__)
+    assert len(claims) >= 15, claims  # every knob the docstring names, with its default
+    defaults = {f.name: f.default for f in dataclasses.fields(EnvConfig)}
+    for name, text in claims:
+        assert name in defaults, f"the SAREnv docstring names {name!r}, which EnvConfig does not have"
+        want = defaults[name]
+        got = _value(text)
+        assert got == (tuple(float(v) for v in want) if isinstance(want, tuple) else float(want)), \
+            f"the SAREnv docstring says {name} defaults to {text}; EnvConfig says {want}"
+
+
+def test_sar_env_docstring_lists_every_reward_term():
+    env = SAREnv(EnvConfig(obstacle_density=0.0))
+    try:
+        env.reset(seed=0)
+        terms = env.step(0)[4]["reward_terms"]
+    finally:
+        env.close()
+    rewards = SAREnv.__doc__.split("## Rewards")[1].split("##")[0]
+    for term in terms:
+        assert term in rewards, f"reward term {term!r} is missing from SAREnv's Rewards section"
+
+
+def _named_paths(text: str) -> set[str]:
+    """Files (with an extension) and folders (with a trailing slash) of the repository a text names.
+
+    Run outputs (runs/<run>/..., eval_out/...) are what commands write, not files of the repository.
+    """
+    found = re.findall(r"(?<![\w/.])((?:rl_sar|tests|scripts|bench|docs)/(?:[\w.-]+/)*(?:[\w-]+\.\w+)?)", text)
+    return {path for path in found if path.endswith("/") or "." in path.rsplit("/", 1)[-1]}
+
+
+@pytest.mark.parametrize("doc", DOCS, ids=lambda p: str(p.relative_to(REPO)))
+def test_every_path_and_module_the_docs_name_exists(doc):
+    text = doc.read_text()
+    base = doc.parent if doc.parent != REPO else REPO
+    for path in _named_paths(text):
+        assert (REPO / path).exists() or (base / path).exists(), f"{doc.name} names {path}, which does not exist"
+    for module in re.findall(r"python -m (rl_sar[\w.]*)", text):
+        assert importlib.util.find_spec(module) is not None, f"{doc.name} runs python -m {module}, which is no module"
+    for dotted in re.findall(r"`(rl_sar(?:\.\w+)+)", text):
+        assert _resolves(dotted), f"{doc.name} names {dotted}, which does not exist"
+
+
+def _resolves(dotted: str) -> bool:
+    """Whether ``dotted`` is a module, or a module's attribute (rl_sar.mission.Planner, ...)."""
+    parts = dotted.split(".")
+    for i in range(len(parts), 0, -1):
+        try:
+            module = importlib.import_module(".".join(parts[:i]))
+        except ImportError:
+            continue
+        obj = module
+        for name in parts[i:]:
+            if not hasattr(obj, name):
+                return False
+            obj = getattr(obj, name)
+        return True
+    return False
+
+
+def test_long_modules_say_why_at_their_top():
+    for path in sorted((REPO / "rl_sar").rglob("*.py")):
+        lines = path.read_text().count("\n")
+        if lines > LONG_MODULE_LINES:
+            docstring = ast.get_docstring(ast.parse(path.read_text())) or ""
+            assert str(LONG_MODULE_LINES) in docstring, \
+                f"{path.relative_to(REPO)} has {lines} lines and its docstring does not say why it is over {LONG_MODULE_LINES}"
+
+
+def test_the_mission_loop_fits_a_screen():
+    lines = inspect.getsource(MissionController.run).count("\n")
+    assert lines <= SCREEN_LINES, f"MissionController.run is {lines} lines"
