@@ -1,4 +1,4 @@
-"""The evaluation protocol of paper 6.4 and DESIGN.md: paired episodes, mission metrics, outputs, figures.
+"""The evaluation protocol of paper 6.4: paired episodes, mission metrics, outputs, figures.
 
 Per episode, from the evaluation seed and the episode's index: a new arena
 (seed ``EVAL_ARENA_SEED_BASE + 1000 * seed + index``: neither a training nor a
@@ -31,8 +31,8 @@ from rl_sar.dqn.network import NumpyGreedyPolicy
 from rl_sar.env.sar_env import SAREnv
 from rl_sar.env.world import VICTIM_RADIUS_M, World
 from rl_sar.llm.directions import DIRECTIONS, parse_direction
-from rl_sar.metrics import (EpisodeRecord, OccupancyGrid, shortest_path_length, summarize_episodes,
-                            summarize_llm)
+from rl_sar.grid import OccupancyGrid, shortest_path_length
+from rl_sar.metrics import EpisodeRecord, summarize_episodes, summarize_llm
 from rl_sar.mission import BoundaryOnly, MissionConfig, MissionController, MissionResult
 
 logger = logging.getLogger(__name__)
@@ -49,7 +49,7 @@ def default_checkpoint() -> Path:
 
 @dataclass(frozen=True)
 class EvalConfig:
-    """The placement of starts and victims (DESIGN.md, "Evaluation protocol")."""
+    """The placement of starts and victims (docs/architecture.md, "Evaluation protocol")."""
 
     episodes: int = 20
     """Episodes per story (paper 6.4: 20), episodes."""
@@ -121,7 +121,7 @@ def occupancy_grid(world: World) -> OccupancyGrid:
 def make_planner(kind: str, out_dir: Path, *, llm_config=None, planner_config=None, cassette=None,
                  rng_seed: int = 0):
     """(planner, closer) for ``kind`` in PLANNERS; ``closer()`` releases what the planner holds."""
-    from rl_sar.llm import CallLog, ChatClient, HTTPBackend, LLMConfig, Navigator, OfflinePlanner, PlannerConfig
+    from rl_sar.llm import CallLog, ChatClient, HTTPBackend, LLMConfig, Navigator, OfflineBackend, PlannerConfig
     from rl_sar.llm.replay import ReplayBackend
 
     if kind not in PLANNERS:
@@ -131,7 +131,7 @@ def make_planner(kind: str, out_dir: Path, *, llm_config=None, planner_config=No
         return BoundaryOnly(planner_config.bounds_m, planner_config.altitude_m), (lambda: None)
     log = CallLog(out_dir / "llm_calls.jsonl")
     if kind == "offline":
-        return Navigator(OfflinePlanner(), planner_config, log=log), (lambda: None)
+        return Navigator(OfflineBackend(), planner_config, log=log), (lambda: None)
     if kind == "replay":
         if not cassette:
             raise ValueError("--planner replay needs --cassette FILE (an llm_calls.jsonl)")
@@ -200,7 +200,7 @@ def evaluate_story(story: str, planner, env: SAREnv, controller: MissionControll
 
 def summarize(story: str, direction: str, planner_kind: str, records: Sequence[EpisodeRecord],
               nav_stats: Optional[dict], cfg: EvalConfig, mission: MissionConfig, extra: dict) -> dict:
-    """metrics.json: every key of DESIGN.md's contract, plus what the numbers were measured on."""
+    """metrics.json: every key of its contract (docs/architecture.md), plus what the numbers were measured on."""
     ep = summarize_episodes(records)
     stats = nav_stats or {"latencies_s": [], "outputs": 0, "hallucinations": 0, "hallucinations_by_rule": {},
                           "fallbacks": 0, "invalid_waypoints_executed": 0}
@@ -309,7 +309,7 @@ def run_evaluation(stories: Sequence[str], planner_kind: str, out_dir: str | Pat
     try:
         if planner_kind == "local":
             from rl_sar.llm import LLMConfig
-            from rl_sar.llm.local_server import LocalLLMServer
+            from rl_sar.llm.local.server import LocalLLMServer
             server = LocalLLMServer(local_model, log_path=out_dir / "llm_server.log")
             server.start()
             # No API key goes to a local server, whatever $OPENROUTER_API_KEY holds.

@@ -33,7 +33,8 @@ import numpy as np
 
 from rl_sar.dqn.checkpoint import checkpoint_env_config, load_checkpoint
 from rl_sar.dqn.evaluate import TEST_ARENAS, TEST_EPISODES, test_checkpoints
-from rl_sar.env.sar_env import ACTION_NAMES, arena_world
+from rl_sar.env.actions import ACTION_NAMES
+from rl_sar.env.world import arena_world
 
 CLASSES = ("collision", "out_of_bounds", "hover", "altitude_stall", "action_cycle", "stuck", "wander")
 DISTANCE_BINS_M = (3.0, 4.0, 6.0, 8.0, 10.0)

@@ -2,9 +2,10 @@
 
 Nothing here touches PyBullet: :func:`generate_world` draws primitive shapes
 from an injected ``np.random.Generator`` and :class:`World` answers geometric
-questions about them (clearance of a point, line of sight, an occupancy grid)
-with numpy. ``rl_sar.env.sim`` turns a ``World`` into PyBullet bodies, and the
-evaluation uses the same data for its maps, shortest paths and coverage.
+questions about them (clearance of a point, line of sight, free points) with
+numpy. ``rl_sar.env.sim`` turns a ``World`` into PyBullet bodies, and the
+evaluation rasterises the same footprints (``World.circles``, ``World.rects``)
+into ``rl_sar.grid.OccupancyGrid`` for its maps, shortest paths and coverage.
 
 Obstacles are drawn as cylinders (vertical, or lying down for logs), boxes and
 spheres. For 2-D questions at flight level each obstacle that reaches into the
@@ -25,7 +26,7 @@ from rl_sar.config import EnvConfig
 
 Shape = Literal["cylinder", "box", "sphere"]
 
-# One colour per wall so the camera can tell them apart (issue 2); the GUI adds text labels.
+# One colour per wall so that the camera tells the walls apart (a camera frame has no text); the GUI adds text labels.
 WALL_COLOURS: dict[str, tuple[float, float, float, float]] = {
     "N": (0.85, 0.15, 0.15, 1.0),  # red
     "E": (0.15, 0.65, 0.20, 1.0),  # green
@@ -147,17 +148,6 @@ class World:
     def is_free(self, xy, margin: float) -> np.ndarray:
         """True where a disk of radius ``margin`` around the point touches nothing."""
         return self.clearance(xy) > margin
-
-    def occupancy_grid(self, resolution: float = 1.0) -> tuple[np.ndarray, tuple[float, float]]:
-        """Boolean grid [ny, nx] of cells whose centre lies within half a cell of an obstacle.
-
-        Returns the grid and the (x, y) of cell (0, 0)'s lower-left corner. Row index is y.
-        """
-        n = int(round(2 * self.half_size / resolution))
-        centres = -self.half_size + resolution * (np.arange(n) + 0.5)
-        gx, gy = np.meshgrid(centres, centres)
-        cl = self.clearance(np.stack([gx, gy], axis=-1))
-        return cl < resolution / 2, (-self.half_size, -self.half_size)
 
     def segment_clear(self, a, b, margin: float, step: float = 0.1) -> bool:
         """True if a disk of radius ``margin`` can slide from ``a`` to ``b`` touching nothing."""
@@ -330,3 +320,10 @@ def victim_obstacle(xy: Sequence[float]) -> Obstacle:
     """A victim: a magenta cylinder of human size standing on the ground (paper 6.4)."""
     return Obstacle("victim", "cylinder", (float(xy[0]), float(xy[1]), VICTIM_HEIGHT_M / 2),
                     radius=VICTIM_RADIUS_M, length=VICTIM_HEIGHT_M, colour=VICTIM_COLOUR)
+
+
+def arena_world(config: EnvConfig, arena_seed: int) -> World:
+    """The arena an env builds for ``arena_seed`` (as plain data: for maps and failure plots)."""
+    # Spawned from the seed so the arena's draws never mirror the env's np_random (seeded alike).
+    rng = np.random.default_rng(np.random.SeedSequence(entropy=arena_seed, spawn_key=(7,)))
+    return generate_world(config, rng, seed=arena_seed)
