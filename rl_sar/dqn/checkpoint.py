@@ -23,7 +23,7 @@ from __future__ import annotations
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 import numpy as np
 import torch
@@ -72,7 +72,11 @@ def save_atomic(obj: Any, path: str | os.PathLike) -> None:
 
 
 def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
-    """Read a checkpoint with ``weights_only=True`` (no arbitrary code from the file)."""
+    """Read a checkpoint with ``weights_only=True`` (no arbitrary code from the file).
+
+    Every way a file can be wrong (missing, a directory, empty, text, truncated, foreign) is a
+    ``FileNotFoundError`` or ``ValueError`` whose message names the file and says what is wrong.
+    """
     path = Path(path)
     if path.is_dir():
         raise ValueError(f"checkpoint {path} is a directory, not a checkpoint file")
@@ -80,14 +84,86 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
         raise FileNotFoundError(f"checkpoint not found: {path}")
     if path.stat().st_size == 0:
         raise ValueError(f"cannot read checkpoint {path}: the file is empty")
+    with open(path, "rb") as fh:
+        head = fh.read(64)
+    # torch.save writes a zip archive; files from torch < 1.6 are a bare pickle (protocol byte 0x80).
+    if not (head.startswith(b"PK") or head.startswith(b"\x80")):
+        what = "a text file" if _looks_like_text(head) else "some other binary file"
+        raise ValueError(f"cannot read checkpoint {path}: it is {what} (starts {head[:16]!r}), "
+                         f"not a torch checkpoint")
     try:
         ck = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # torch raises several types for a corrupt or foreign file
-        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise ValueError(f"cannot read checkpoint {path}: not a torch checkpoint or damaged ({reason})") from exc
+        text = str(exc).strip()
+        if "weights_only" in text or "Weights only load failed" in text:
+            reason = "it holds objects a safe (weights-only) load refuses: not written by rl_sar"
+        else:
+            reason = text.splitlines()[0] if text else type(exc).__name__
+            reason = f"damaged or truncated ({reason.split('. ')[0]})"
+        raise ValueError(f"cannot read checkpoint {path}: {reason}") from None
     if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path} is not an rl_sar DQN checkpoint (format {CHECKPOINT_FORMAT!r})")
+    if not isinstance(ck.get("q_net"), dict):
+        raise ValueError(f"{path} is not an rl_sar DQN checkpoint: it holds no q_net state dict")
     return ck
+
+
+def _looks_like_text(head: bytes) -> bool:
+    try:
+        head.decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    return all(b >= 32 or b in b"\t\n\r" for b in head)
+
+
+def previous_path(path: str | os.PathLike) -> Path:
+    """Where :func:`save_keeping_previous` keeps the file it replaces: ``resume.pt`` -> ``resume.prev.pt``."""
+    path = Path(path)
+    return path.with_name(path.stem + ".prev" + path.suffix)
+
+
+def save_keeping_previous(obj: Any, path: str | os.PathLike) -> None:
+    """:func:`save_atomic`, keeping the file it replaces as :func:`previous_path` until the next save.
+
+    The new file is whole (written and fsynced under a temporary name) before the old one moves
+    aside, so at every moment at least one of the two is complete; and if the newest is damaged
+    later (a disk that filled up, a copy cut short), the one before it is still there.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            torch.save(obj, fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        if path.exists():
+            os.replace(path, previous_path(path))
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def load_checkpoint_or_previous(path: str | os.PathLike) -> tuple[dict[str, Any], Path, Optional[str]]:
+    """(checkpoint, the file it came from, why ``path`` itself was not used or None).
+
+    Reads ``path``; if it is missing or unreadable, reads :func:`previous_path` instead. Raises
+    with both reasons when neither can be read.
+    """
+    path = Path(path)
+    try:
+        return load_checkpoint(path), path, None
+    except (FileNotFoundError, ValueError) as exc:
+        problem = str(exc)
+    prev = previous_path(path)
+    try:
+        return load_checkpoint(prev), prev, problem
+    except FileNotFoundError:
+        raise ValueError(problem) from None
+    except ValueError as exc:
+        raise ValueError(f"{problem}; and the previous one: {exc}") from None
 
 
 def checkpoint_env_config(env_config: dict[str, Any]) -> EnvConfig:
@@ -106,7 +182,11 @@ def load_policy(path: str | os.PathLike, obs_dim: int | None = None, n_actions: 
     if obs_dim is not None and n_actions is not None:
         check_shapes(q_state, obs_dim, n_actions, source=f"checkpoint {path}")
     net = QNetwork(ck_obs, ck_act, hidden)
-    net.load_state_dict(q_state)
+    try:
+        net.load_state_dict(q_state)
+    except RuntimeError as exc:  # torch lists every mismatched tensor; the first line says enough
+        raise ValueError(f"checkpoint {path}: its q_net does not fit a QNetwork "
+                         f"({str(exc).strip().splitlines()[-1].strip()})") from None
     net.eval()
     net.requires_grad_(False)
     return net

@@ -1,0 +1,113 @@
+"""Stopping on Ctrl-C (SIGINT), a scheduler's SIGTERM or a closed terminal's SIGHUP without a traceback.
+
+A long job must stop within a second or two, keep what it has and say so. Python's default
+SIGINT handler raises ``KeyboardInterrupt`` wherever the main thread happens to be (inside
+gymnasium, PyBullet, a half-written update), and SIGTERM kills the process outright. Inside
+:class:`StopSignals` both are caught instead:
+
+- in an *abortable* stretch (an evaluation, a test set: work that is simply redone) the
+  handler raises :class:`Interrupted` at once;
+- in a *deferred* stretch (a training step: state that must stay consistent) it only records
+  the request; the loop checks ``requested`` between steps and stops there. A second signal
+  raises at once, for a user who does not want to wait.
+
+A signal whose disposition is "ignore" when the block is entered (``nohup`` ignores SIGHUP, a
+shell's background job ignores SIGINT) stays ignored: the user asked for that.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+import threading
+from typing import Iterator, Optional
+
+SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name))
+
+
+class Interrupted(KeyboardInterrupt):
+    """Raised by :class:`StopSignals` for a caught signal (a KeyboardInterrupt, so code that lets those
+    through lets this through too)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signal_name(signum))
+        self.signum = signum
+
+
+def signal_name(signum: int) -> str:
+    try:
+        return signal.Signals(signum).name
+    except ValueError:
+        return f"signal {signum}"
+
+
+def exit_code(signum: int) -> int:
+    """The shell's convention for a process stopped by a signal: 128 + its number (130 for SIGINT)."""
+    return 128 + int(signum)
+
+
+class StopSignals:
+    """Catch SIGINT/SIGTERM/SIGHUP inside a ``with`` block; restore the previous handlers after it.
+
+    Abortable by default; ``deferred()`` marks a stretch where a first signal only sets ``requested``.
+    Outside the main thread (where Python cannot install handlers) the block does nothing.
+    """
+
+    def __init__(self) -> None:
+        self.signum: Optional[int] = None
+        self._abortable = True
+        self._previous: dict[int, object] = {}
+
+    @property
+    def requested(self) -> bool:
+        """A signal arrived."""
+        return self.signum is not None
+
+    @property
+    def name(self) -> str:
+        return signal_name(self.signum) if self.signum is not None else ""
+
+    def __enter__(self) -> "StopSignals":
+        if threading.current_thread() is threading.main_thread():
+            for signum in SIGNALS:
+                current = signal.getsignal(signum)
+                if current is signal.SIG_IGN:
+                    continue
+                self._previous[signum] = current
+                signal.signal(signum, self._handle)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for signum, handler in self._previous.items():
+            signal.signal(signum, handler)
+        self._previous.clear()
+
+    def _handle(self, signum: int, frame) -> None:
+        first = self.signum is None
+        self.signum = signum
+        if self._abortable or not first:
+            raise Interrupted(signum)
+
+    def check(self) -> None:
+        """Raise :class:`Interrupted` if a signal arrived (at a point where stopping is safe)."""
+        if self.signum is not None:
+            raise Interrupted(self.signum)
+
+    @contextlib.contextmanager
+    def deferred(self) -> Iterator["StopSignals"]:
+        """A first signal inside this block only sets ``requested``."""
+        before, self._abortable = self._abortable, False
+        try:
+            yield self
+        finally:
+            self._abortable = before
+
+    @contextlib.contextmanager
+    def abortable(self) -> Iterator["StopSignals"]:
+        """A signal inside this block (or one that arrived before it) raises :class:`Interrupted` at once."""
+        before, self._abortable = self._abortable, True
+        try:
+            self.check()
+            yield self
+        finally:
+            self._abortable = before
