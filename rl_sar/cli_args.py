@@ -13,6 +13,7 @@ import ast
 import dataclasses
 import functools
 import inspect
+import re
 import textwrap
 import typing
 from typing import Any
@@ -42,8 +43,21 @@ def field_docs(cls: type) -> dict[str, str]:
     return docs
 
 
-def _flag(name: str) -> str:
+UNITS = {"m", "s", "m/s", "Hz", "kg", "px", "degrees", "degrees/s", "1/m", "1/transition", "count", "steps",
+         "transitions", "episodes", "arenas", "envs", "threads", "tokens", "attempts", "calls", "decisions",
+         "units", "reward", "1"}
+# Units that a value reads well with ("100 m", "50000 transitions"); the others are left to the text.
+_SILENT_UNITS = {"1", "reward", "units", "count"}
+_UNIT_RE = re.compile(r",\s*(" + "|".join(sorted(map(re.escape, UNITS), key=len, reverse=True))
+                      + r")(?=\s*(?:[.;]|\(|$))")
+
+
+def flag(name: str) -> str:
+    """The option of a config field: ``total_steps`` -> ``--total-steps``."""
     return "--" + name.replace("_", "-")
+
+
+_flag = flag  # the earlier private name
 
 
 def _parse_bool(text: str) -> bool:
@@ -52,7 +66,7 @@ def _parse_bool(text: str) -> bool:
         return True
     if lowered in {"0", "false", "no", "off"}:
         return False
-    raise argparse.ArgumentTypeError(f"expected true/false, got {text!r}")
+    raise argparse.ArgumentTypeError(f"expected true or false, got {text!r}")
 
 
 def _tuple_parser(item_type: type):
@@ -60,19 +74,127 @@ def _tuple_parser(item_type: type):
         parts = [p for p in text.replace(",", " ").split() if p]
         try:
             return tuple(item_type(p) for p in parts)
-        except ValueError as exc:
-            raise argparse.ArgumentTypeError(f"bad list {text!r}: {exc}") from exc
+        except ValueError:
+            kind = "integers" if item_type is int else "numbers"
+            raise argparse.ArgumentTypeError(f"expected {kind} separated by commas, got {text!r}") from None
 
     return parse
 
 
+def _optional_parser(inner: type):
+    def parse(text: str):
+        if text.strip().lower() in {"none", ""}:
+            return None
+        return inner(text)
+
+    parse.__name__ = getattr(inner, "__name__", "value")  # argparse names the type in its messages
+    return parse
+
+
+LOG_LEVELS = ("debug", "info", "warning", "error", "critical")
+
+
+def log_level(text: str) -> str:
+    """``--log-level`` values: a level name in any case."""
+    if text.strip().lower() not in LOG_LEVELS:
+        raise argparse.ArgumentTypeError(f"unknown level {text!r}; choose one of {', '.join(LOG_LEVELS)}")
+    return text.strip().upper()
+
+
+def typed(value: Any) -> str:
+    """A value as a user would type it on the command line."""
+    if value is None:
+        return "none"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return f"{value:g}" if abs(value) < 1e6 else repr(value)
+    if isinstance(value, (tuple, list)):
+        return ",".join(typed(v) for v in value)
+    if value == "":
+        return "empty"
+    return str(value)
+
+
+def _plain(text: str, cls: type, own: str) -> str:
+    """A field docstring as help text: no reST markup, other fields as their options, Python words as typed."""
+    text = re.sub(r":[a-z]+:`~?([^`]+)`", r"\1", text)
+    text = re.sub(r"``([^`]+)``", r"\1", text)
+    text = re.sub(r"`([^`]+)`", r"\1", text)
+    text = re.sub(r"\bNone\b", "none", text)
+    text = re.sub(r"\bTrue\b", "true", text)
+    text = re.sub(r"\bFalse\b", "false", text)
+    names = sorted((f.name for f in dataclasses.fields(cls) if f.name != own), key=len, reverse=True)
+    for name in names:
+        text = re.sub(rf"(?<![\w.<>/-]){re.escape(name)}(?![\w>])", flag(name), text)
+    return text
+
+
+def help_text(doc: str, default: Any, cls: type, name: str, kind: str = "") -> str:
+    """``--help`` line of a field: its docstring without the unit suffix, then the default with its unit."""
+    doc = _plain(doc, cls, name).strip()
+    unit = None
+    match = _UNIT_RE.search(doc)
+    if match:
+        unit = match.group(1)
+        doc = (doc[:match.start()] + doc[match.end():]).strip()
+    doc = doc.rstrip(".").strip()
+    if kind and kind.split()[0] in doc.lower().split():
+        kind = ""  # the docstring already says what unset means
+    shown = typed(default)
+    if unit and unit not in _SILENT_UNITS and default not in (None, ""):
+        if unit.startswith("1/"):
+            unit = "per " + unit[2:]
+        elif default == 1 and unit.endswith("s") and len(unit) > 2 and "/" not in unit:
+            unit = unit[:-1]  # 1 thread, 1 step
+        shown += f" {unit}"
+    return f"{doc}{'; ' if doc else ''}{kind}default: {shown}".replace("%", "%%")
+
+
+def _metavar(name: str, hint: Any) -> str:
+    if hint is int:
+        return "N"
+    if hint is float:
+        return "X"
+    if name.endswith("_dir"):
+        return "DIR"
+    if name.endswith("url"):
+        return "URL"
+    return "TEXT"
+
+
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """Description and epilog as written; options in a wider column."""
+
+    def __init__(self, prog: str, **kwargs) -> None:
+        kwargs.setdefault("max_help_position", 36)
+        super().__init__(prog, **kwargs)
+
+
+def _group(parser: argparse.ArgumentParser, title: str):
+    registry = parser.__dict__.setdefault("_rl_sar_groups", {})
+    if title not in registry:
+        registry[title] = parser.add_argument_group(title)
+    return registry[title]
+
+
 def add_dataclass_args(
-    parser: argparse.ArgumentParser, cls: type, skip: typing.Iterable[str] = ()
+    parser: argparse.ArgumentParser, cls: type, skip: typing.Iterable[str] = (), *,
+    title: str | None = None, groups: typing.Mapping[str, typing.Iterable[str]] | None = None,
 ) -> None:
-    """Add one ``--field-name`` option per field of ``cls`` (a group per class)."""
+    """Add one ``--field-name`` option per field of ``cls``.
+
+    Options go to the help group ``title`` (default: the class docstring's first line), except the
+    fields that ``groups`` (group title -> field names) places elsewhere; groups of the same title are
+    shared between classes, so a command line can group its options by what a user wants to change.
+    """
     hints = typing.get_type_hints(cls)
     docs = field_docs(cls)
-    group = parser.add_argument_group(cls.__name__, (cls.__doc__ or "").strip().splitlines()[0])
+    if title is None:
+        first = (cls.__doc__ or cls.__name__).strip().splitlines()[0]
+        title = re.sub(r"\s*\((?:paper|DESIGN)[^)]*\)", "", first).rstrip(".")
+        title = title[0].lower() + title[1:] if title[:1].isupper() and not title[:2].isupper() else title
+    placed = {name: group_title for group_title, names in (groups or {}).items() for name in names}
     skip = set(skip)
     for field in dataclasses.fields(cls):
         if field.name in skip:
@@ -81,32 +203,52 @@ def add_dataclass_args(
         default = field.default
         if default is dataclasses.MISSING and field.default_factory is not dataclasses.MISSING:
             default = field.default_factory()
-        kwargs: dict[str, Any] = {
-            "dest": f"{cls.__name__}.{field.name}",
-            "default": argparse.SUPPRESS,
-            "help": f"{docs.get(field.name, '')} (default: {default})",
-        }
-        kwargs["metavar"] = field.name.upper()
         origin = typing.get_origin(hint)
         args = typing.get_args(hint)
+        kwargs: dict[str, Any] = {"dest": f"{cls.__name__}.{field.name}", "default": argparse.SUPPRESS}
+        kind = ""
         if hint is bool:
             kwargs["type"] = _parse_bool
-            kwargs["metavar"] = "BOOL"
+            kwargs["metavar"] = "{true,false}"
         elif origin is tuple:
-            kwargs["type"] = _tuple_parser(args[0] if args else float)
-            kwargs["metavar"] = "A,B"
+            item = args[0] if args else float
+            kwargs["type"] = _tuple_parser(item)
+            fixed = len(args) == 2 and args[1] is not Ellipsis
+            kwargs["metavar"] = "LOW,HIGH" if fixed else ("N,N,..." if item is int else "X,X,...")
         elif origin is typing.Literal:
             kwargs["choices"] = list(args)
         elif origin is typing.Union:  # Optional[X]
             inner = [a for a in args if a is not type(None)][0]
-            kwargs["type"] = inner
+            kwargs["type"] = _optional_parser(inner)
+            kwargs["metavar"] = _metavar(field.name, inner)
+            kind = "none for unset; "
         else:
             kwargs["type"] = hint
-        group.add_argument(_flag(field.name), **kwargs)
+            kwargs["metavar"] = _metavar(field.name, hint)
+        kwargs["help"] = help_text(docs.get(field.name, ""), default, cls, field.name, kind)
+        _group(parser, placed.get(field.name, title)).add_argument(flag(field.name), **kwargs)
+
+
+def flag_message(message: str, cls: type) -> str:
+    """An error message of ``cls`` with its field names written as the options a user types."""
+    names = sorted((f.name for f in dataclasses.fields(cls)), key=len, reverse=True)
+    pattern = re.compile(r"(?<![\w.-])(" + "|".join(map(re.escape, names)) + r")(?!\w)")
+    return pattern.sub(lambda m: flag(m.group(1)), message)
+
+
+def config_error(cls: type, build: typing.Callable[[], Any]):
+    """``build()``, with a ValueError's field names of ``cls`` written as options (``--total-steps``)."""
+    try:
+        return build()
+    except ValueError as exc:
+        raise ValueError(flag_message(str(exc), cls)) from None
 
 
 def dataclass_from_args(cls: type, namespace: argparse.Namespace, base: Any = None):
-    """Build ``cls`` from the parsed options, starting from ``base`` (or defaults)."""
+    """Build ``cls`` from the parsed options, starting from ``base`` (or defaults).
+
+    A value the class refuses raises ValueError naming the option as typed (``--total-steps``).
+    """
     prefix = f"{cls.__name__}."
     overrides = {
         key[len(prefix):]: value
@@ -114,5 +256,5 @@ def dataclass_from_args(cls: type, namespace: argparse.Namespace, base: Any = No
         if key.startswith(prefix)
     }
     if base is None:
-        return cls(**overrides)
-    return dataclasses.replace(base, **overrides)
+        return config_error(cls, lambda: cls(**overrides))
+    return config_error(cls, lambda: dataclasses.replace(base, **overrides))

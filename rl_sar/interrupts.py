@@ -49,13 +49,14 @@ def exit_code(signum: int) -> int:
 class StopSignals:
     """Catch SIGINT/SIGTERM/SIGHUP inside a ``with`` block; restore the previous handlers after it.
 
-    Abortable by default; ``deferred()`` marks a stretch where a first signal only sets ``requested``.
+    Abortable by default (``deferred=True``: a first signal only sets ``requested``); ``deferred()`` and
+    ``abortable()`` switch the mode for a stretch.
     Outside the main thread (where Python cannot install handlers) the block does nothing.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, deferred: bool = False) -> None:
         self.signum: Optional[int] = None
-        self._abortable = True
+        self._abortable = not deferred
         self._previous: dict[int, object] = {}
 
     @property
@@ -67,20 +68,28 @@ class StopSignals:
     def name(self) -> str:
         return signal_name(self.signum) if self.signum is not None else ""
 
-    def __enter__(self) -> "StopSignals":
+    def install(self) -> "StopSignals":
+        """Put this object's handler on each signal not set to be ignored (main thread only)."""
         if threading.current_thread() is threading.main_thread():
             for signum in SIGNALS:
                 current = signal.getsignal(signum)
-                if current is signal.SIG_IGN:
+                if current is signal.SIG_IGN or signum in self._previous:
                     continue
                 self._previous[signum] = current
                 signal.signal(signum, self._handle)
         return self
 
-    def __exit__(self, *exc) -> None:
+    def restore(self) -> None:
+        """Put back the handlers that were there before :meth:`install`."""
         for signum, handler in self._previous.items():
             signal.signal(signum, handler)
         self._previous.clear()
+
+    def __enter__(self) -> "StopSignals":
+        return self.install()
+
+    def __exit__(self, *exc) -> None:
+        self.restore()
 
     def _handle(self, signum: int, frame) -> None:
         first = self.signum is None

@@ -1,52 +1,155 @@
-"""``python train.py``: train the DQN (paper section 6.2's configuration by default).
-
-Every field of EnvConfig, DQNConfig and TrainConfig is an option (see ``--help``).
-"""
+"""``python train.py``: train the DQN (paper section 6.2's configuration by default)."""
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
 import logging
+import shlex
 import sys
 import time
 from pathlib import Path
 
-from rl_sar.cli_args import add_dataclass_args, dataclass_from_args
+from rl_sar.cli_args import (HelpFormatter, add_dataclass_args, config_error, dataclass_from_args, flag,
+                             log_level)
 from rl_sar.config import DQNConfig, EnvConfig, TrainConfig
+from rl_sar.interrupts import Interrupted, StopSignals, exit_code
+
+DESCRIPTION = """\
+Train the DQN pilot of the search-and-rescue drone: 4 simulated arenas stepped together,
+epsilon-greedy exploration, a replay buffer, a greedy evaluation on held-out arenas every
+--eval-freq steps. Every option has a default (the paper's configuration).
+
+A run directory receives config.json, eval.jsonl, TensorBoard curves (tensorboard --logdir runs)
+and checkpoints/ (best.pt, final.pt, resume.pt). Ctrl-C saves a resume checkpoint at the
+current step; continue with: python train.py --resume --run-dir DIR
+"""
+
+EPILOG = """\
+examples:
+  python train.py --total-steps 200000 --run-dir runs/short
+  python train.py --resume --run-dir runs/short --total-steps 400000
+"""
+
+# Help groups, by what a user wants to change; options not named here land in their class's group.
+TRAIN_GROUPS = {
+    "run length and output": ("total_steps", "run_dir", "seed", "n_envs", "device", "torch_threads",
+                              "vector_mode", "progress_bar", "log_freq", "checkpoint_freq"),
+    "evaluation during and after training": ("eval_freq", "eval_episodes", "eval_arenas", "test_episodes",
+                                             "test_arenas"),
+}
+DQN_GROUPS = {
+    "exploration": ("eps_start", "eps_min", "eps_decay"),
+}
+ENV_GROUPS = {
+    "reward": ("progress_weight", "proximity_threshold_m", "proximity_penalty", "collision_penalty",
+               "success_reward", "step_penalty", "terminate_on_goal"),
+    "drone, actions and sensors": ("drone_radius_m", "drone_mass_kg", "altitude_m", "altitude_band_m",
+                                   "speed_mps", "physics_hz", "action_repeat", "action_set", "yaw_rate_dps",
+                                   "n_rays", "lidar_range_m", "previous_action", "distance_scale_m",
+                                   "camera_width", "camera_height", "camera_fov_deg", "camera_far_m"),
+}
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="train.py", description=__doc__, formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser = argparse.ArgumentParser(prog="train.py", description=DESCRIPTION, epilog=EPILOG,
+                                     usage="%(prog)s [--run-dir DIR] [--total-steps N] [--resume] [OPTION ...]",
+                                     formatter_class=HelpFormatter)
     parser.add_argument("--resume", action="store_true",
-                        help="continue the run in --run-dir from its last periodic checkpoint "
-                             "(its config.json is used; --total-steps may extend it)")
-    parser.add_argument("--log-level", default="INFO", help="logging level")
-    add_dataclass_args(parser, TrainConfig)
-    add_dataclass_args(parser, DQNConfig)
-    add_dataclass_args(parser, EnvConfig)
+                        help="continue the run in --run-dir from its resume checkpoint, with the options it "
+                             "was started with (only --total-steps and the run-length and output options may "
+                             "change); a run stopped before its first checkpoint starts again from step 0")
+    parser.add_argument("--log-level", default="INFO", type=log_level, metavar="LEVEL",
+                        help="how much to log: debug, info, warning or error (default: info)")
+    add_dataclass_args(parser, TrainConfig, title="training run", groups=TRAIN_GROUPS)
+    add_dataclass_args(parser, DQNConfig, title="DQN learning", groups=DQN_GROUPS)
+    add_dataclass_args(parser, EnvConfig, title="arena and episodes", groups=ENV_GROUPS)
     return parser
+
+
+def check_device(name: str) -> None:
+    """Raise ValueError unless ``name`` is a torch device this machine has."""
+    import torch
+
+    try:
+        device = torch.device(name)
+    except (RuntimeError, ValueError):
+        raise ValueError(f"--device {name!r} is not a torch device; use cpu, cuda or cuda:N") from None
+    if device.type == "cuda":
+        if not torch.cuda.is_available():
+            build = "a CPU-only build" if torch.version.cuda is None else "a CUDA build, but no GPU is visible"
+            raise ValueError(f"--device {name}: this torch ({torch.__version__}) is {build}; use --device cpu")
+        if device.index is not None and device.index >= torch.cuda.device_count():
+            raise ValueError(f"--device {name}: only {torch.cuda.device_count()} CUDA device(s) here")
+    elif device.type == "mps":
+        if not torch.backends.mps.is_available():
+            raise ValueError(f"--device {name}: MPS is not available here; use --device cpu")
+    elif device.type != "cpu":
+        raise ValueError(f"--device {name}: unsupported device type {device.type!r}; use cpu, cuda or mps")
+
+
+def given_options(args: argparse.Namespace) -> dict[tuple[str, str], object]:
+    """(class name, field) -> value of every dataclass option typed on the command line."""
+    return {tuple(key.split(".", 1)): value for key, value in vars(args).items() if "." in key}
+
+
+def resume_configs(args: argparse.Namespace, run_dir: str):
+    """The run's own configs, with the options that may change on resume applied; refuse the others."""
+    from rl_sar.dqn.trainer import RESUME_CHANGEABLE, load_run_configs
+
+    configs = dict(zip(("EnvConfig", "DQNConfig", "TrainConfig"), load_run_configs(run_dir)))
+    refused = []
+    changes = {}
+    for (cls_name, field), value in given_options(args).items():
+        current = getattr(configs[cls_name], field)
+        if cls_name == "TrainConfig" and field in RESUME_CHANGEABLE:
+            changes[field] = value
+        elif value != current:
+            refused.append(f"{flag(field)} {_typed(value)} (the run has {_typed(current)})")
+    if refused:
+        raise ValueError(f"--resume continues {run_dir} with the options it was started with; these cannot "
+                         f"change: {'; '.join(refused)}. Leave them out, or start a new run with another --run-dir")
+    train_cfg = config_error(TrainConfig, lambda: dataclasses.replace(configs["TrainConfig"], **changes))
+    return configs["EnvConfig"], configs["DQNConfig"], train_cfg
+
+
+def _typed(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, tuple):
+        return ",".join(str(v) for v in value)
+    return str(value)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    from rl_sar.dqn.trainer import Trainer, load_run_configs
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    # Until the training loop takes over, a Ctrl-C or SIGTERM stops at once, without a traceback.
+    with StopSignals() as outer:
+        try:
+            return _main(parser, args)
+        except Interrupted as exc:
+            run_dir = getattr(args, "TrainConfig.run_dir", "") or "the run directory"
+            has_run = Path(run_dir, "config.json").is_file()
+            tail = (f"; continue with: {_continue_command(run_dir)}" if has_run else "; nothing was written")
+            print(f"train.py: stopped by {exc.args[0]} before training started{tail}", file=sys.stderr)
+            return exit_code(exc.signum)
+
+
+def _continue_command(run_dir: str) -> str:
+    return f"python train.py --resume --run-dir {shlex.quote(str(run_dir))}"
+
+
+def _main(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    from tqdm.contrib.logging import logging_redirect_tqdm
 
     try:
         if args.resume:
             run_dir = getattr(args, "TrainConfig.run_dir", "")
             if not run_dir:
                 parser.error("--resume needs --run-dir DIR of the run to continue")
-            env_cfg, dqn_cfg, train_cfg = load_run_configs(run_dir)
-            overrides = {k.split(".", 1)[1]: v for k, v in vars(args).items() if k.startswith("TrainConfig.")}
-            allowed = {"total_steps", "run_dir", "progress_bar", "device"}
-            ignored = sorted(set(overrides) - allowed)
-            if ignored:
-                logging.warning("--resume uses the run's own config; ignoring %s", ", ".join(ignored))
-            train_cfg = dataclasses.replace(train_cfg, **{k: v for k, v in overrides.items() if k in allowed})
+            env_cfg, dqn_cfg, train_cfg = resume_configs(args, run_dir)
         else:
             train_cfg = dataclass_from_args(TrainConfig, args)
             dqn_cfg = dataclass_from_args(DQNConfig, args)
@@ -54,17 +157,35 @@ def main(argv: list[str] | None = None) -> int:
             if not train_cfg.run_dir:
                 stamp = time.strftime("%Y%m%d-%H%M%S")
                 train_cfg = dataclasses.replace(train_cfg, run_dir=str(Path("runs") / f"{stamp}_seed{train_cfg.seed}"))
+            if train_cfg.total_steps < dqn_cfg.learning_starts:
+                raise ValueError(
+                    f"--total-steps {train_cfg.total_steps} is below --learning-starts {dqn_cfg.learning_starts}: "
+                    f"the run would never take a gradient step, and its best.pt would be the untrained network; "
+                    f"lower --learning-starts or raise --total-steps")
+        check_device(train_cfg.device)
+        from rl_sar.out_dirs import check_writable_dir
+        check_writable_dir(train_cfg.run_dir, "--run-dir")
     except (ValueError, FileNotFoundError) as exc:  # a bad value or no run to resume: say which, as argparse does
         parser.error(str(exc))
 
-    trainer = Trainer(env_cfg, dqn_cfg, train_cfg, train_cfg.run_dir)
+    from rl_sar.dqn.trainer import Trainer
+
+    # Async envs run in forked workers: they ignore the signals, which the main process handles for all.
+    with _signals_ignored(train_cfg.vector_mode == "async"):
+        trainer = Trainer(env_cfg, dqn_cfg, train_cfg, train_cfg.run_dir)
     try:
-        result = trainer.run(resume=args.resume)
+        with logging_redirect_tqdm():  # log lines above the progress bar, not over it
+            result = trainer.run(resume=args.resume)
     except (FileExistsError, FileNotFoundError, ValueError) as exc:
         print(f"train.py: error: {exc}", file=sys.stderr)
         return 2
     finally:
         trainer.close()
+    stopped = result.get("interrupted")
+    if stopped:
+        print(f"train.py: stopped by {stopped['signal']} at step {stopped['step']} of {train_cfg.total_steps}; "
+              f"{stopped['kept']}; continue with: {_continue_command(train_cfg.run_dir)}", file=sys.stderr)
+        return exit_code(stopped["signum"])
     best = result["best"] or {}
     print(f"run directory: {train_cfg.run_dir}")
     print(f"steps: {result['step']}  wall time: {result['wall_time_s']:.0f} s")
@@ -73,6 +194,27 @@ def main(argv: list[str] | None = None) -> int:
               f"collision {best['collision_rate']:.2f}, timeout {best['timeout_rate']:.2f}, "
               f"mean reward {best['mean_reward']:.2f}  -> {Path(train_cfg.run_dir) / 'checkpoints' / 'best.pt'}")
     return 0
+
+
+class _signals_ignored:
+    """Ignore SIGINT/SIGTERM/SIGHUP while the block runs (processes forked in it inherit that)."""
+
+    def __init__(self, active: bool) -> None:
+        self.active = active
+        self.saved: dict = {}
+
+    def __enter__(self):
+        import signal
+
+        from rl_sar.interrupts import SIGNALS
+        if self.active:
+            self.saved = {s: signal.signal(s, signal.SIG_IGN) for s in SIGNALS}
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+        for s, handler in self.saved.items():
+            signal.signal(s, handler)
 
 
 if __name__ == "__main__":

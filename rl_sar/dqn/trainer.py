@@ -12,10 +12,12 @@ schedule all count transitions.
 from __future__ import annotations
 
 import collections
+import functools
 import json
 import logging
 import os
 import platform
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -26,15 +28,44 @@ import torch
 
 from rl_sar.config import MAX_EPISODE_STEPS, DQNConfig, EnvConfig, TrainConfig, from_dict, to_dict
 from rl_sar.dqn.agent import DQNAgent
-from rl_sar.dqn.checkpoint import CHECKPOINT_FORMAT, load_checkpoint, rng_state, save_atomic, set_rng_state
+from rl_sar.dqn.checkpoint import (CHECKPOINT_FORMAT, load_checkpoint_or_previous, previous_path, rng_state,
+                                   save_atomic, save_keeping_previous, set_rng_state)
 from rl_sar.dqn.evaluate import TRAIN_SEED_LIMIT, evaluate_policy, format_row, snapshot_name, test_run
 from rl_sar.dqn.replay_buffer import ReplayBuffer
 from rl_sar.dqn.schedules import exponential_epsilon
 from rl_sar.env.vector import make_env, make_vector_env
+from rl_sar.interrupts import Interrupted, StopSignals
+from rl_sar.out_dirs import free_name, make_dir
 
 logger = logging.getLogger(__name__)
 
 RESUME_FILE = "resume.pt"
+# TrainConfig fields a resumed run may change: how long, on what hardware, how often it reports.
+# Everything else decides what is learned or how it is measured, and stays as the run began.
+RESUME_CHANGEABLE = ("total_steps", "run_dir", "device", "torch_threads", "progress_bar", "log_freq",
+                     "eval_freq", "checkpoint_freq", "test_episodes", "test_arenas", "vector_mode")
+
+
+def _abortable(method: Callable) -> Callable:
+    """A SIGINT/SIGTERM during ``method`` (an evaluation: redone from the resume checkpoint) stops it at once.
+
+    What the method may have changed before the signal (the best record) is put back, so that the
+    resume checkpoint holds the state from before it, and the evaluation can be run again whole.
+    """
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        stop = getattr(self, "_stop", None)
+        if stop is None:
+            return method(self, *args, **kwargs)
+        saved = (self.best, self.last_eval)
+        try:
+            with stop.abortable():
+                return method(self, *args, **kwargs)
+        except Interrupted as exc:
+            self.best, self.last_eval = saved
+            exc.phase = method.__name__
+            raise
+    return wrapper
 
 
 # --------------------------------------------------------------------------------------------------
@@ -69,6 +100,9 @@ class Trainer:
         self.recent_lengths: collections.deque = collections.deque(maxlen=100)
         self.recent_success: collections.deque = collections.deque(maxlen=100)
         self.last_eval: dict[str, Any] | None = None
+        self._stop: StopSignals | None = None
+        self._saved_step: int | None = None  # step of the newest resume checkpoint on disk
+        self._eval_pending = False  # an interrupted evaluation at self.step, redone on resume
 
     # --- files -----------------------------------------------------------------------------------
 
@@ -80,7 +114,7 @@ class Trainer:
             "rl_sar_version": _version(),
             "torch_version": torch.__version__,
             "python": platform.python_version(),
-            "command": " ".join(sys.argv),
+            "command": shlex.join(sys.argv),
             "step_unit": "transition (as SB3's total_timesteps); target_update_interval counts transitions",
             "autoreset_mode": "SAME_STEP",
         }
@@ -105,6 +139,87 @@ class Trainer:
             ck["replay_buffer"] = self.buffer.state_dict()
         return ck
 
+    def _save_resume(self, path: Path) -> None:
+        ck = self._checkpoint(with_buffer=True)
+        ck["eval_pending"] = self._eval_pending
+        save_keeping_previous(ck, path)
+        self._saved_step = self.step
+
+    def _start(self, resume: bool, eval_path: Path, resume_path: Path) -> None:
+        """The resume-or-restart decision, then config.json with this command appended to its history.
+
+        A run directory can always be continued: from ``resume.pt``; from ``resume.prev.pt`` when the
+        newest is unreadable; and, when the run stopped before its first resume checkpoint, from
+        step 0 with its own config.json (its evaluations so far are set aside).
+        """
+        make_dir(self.run_dir, "--run-dir")
+        config_path = self.run_dir / "config.json"
+        previous_config = None
+        if resume:
+            if config_path.is_file():
+                previous_config = json.loads(config_path.read_text())
+            try:
+                ck, source, problem = load_checkpoint_or_previous(resume_path)
+            except FileNotFoundError:
+                ck = None
+            except ValueError as exc:
+                raise ValueError(f"--resume: {exc}. Nothing to resume from: move {resume_path} away and "
+                                 f"pass --resume again to start the run from step 0 with its config.json") from None
+            if ck is None:
+                self._restart_from_zero(eval_path)
+            else:
+                if problem:
+                    logger.warning("%s; resuming from the previous resume checkpoint %s instead", problem, source)
+                if self.cfg.total_steps < int(ck["step"]):
+                    raise ValueError(f"--total-steps {self.cfg.total_steps} is below the {int(ck['step'])} steps "
+                                     f"{self.run_dir} has already done; give at least that, or leave it out")
+                self._restore(ck)
+                self._saved_step = self.step
+                self._eval_pending = bool(ck.get("eval_pending", False))
+                # An evaluation interrupted at this step is redone whole; a line it may have written goes.
+                _truncate_eval_history(eval_path, self.step - 1 if self._eval_pending else self.step)
+                logger.info("resumed %s at step %d (%d transitions in the replay buffer)",
+                            self.run_dir, self.step, len(self.buffer))
+        else:
+            held = [p for p in (resume_path, previous_path(resume_path), eval_path, config_path) if p.exists()]
+            if held:
+                how = ("pass --resume to continue it" if resume_path.exists() or previous_path(resume_path).exists()
+                       else "it stopped before its first resume checkpoint: pass --resume to start it again "
+                            "from step 0 with its own config.json")
+                raise FileExistsError(f"--run-dir {self.run_dir} already holds a run ({held[0].name}); {how}, "
+                                      f"or choose another --run-dir (e.g. {free_name(self.run_dir)})")
+        self.ckpt_dir.mkdir(parents=True, exist_ok=True)
+        payload = self._config_payload()
+        history = list((previous_config or {}).get("commands") or [])
+        if previous_config is not None:
+            payload["command"] = previous_config.get("command", payload["command"])
+            if not history and previous_config.get("command"):
+                history.append({"command": previous_config["command"], "resume": False, "from_step": 0})
+        entry = {"command": shlex.join(sys.argv), "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                 "resume": resume, "from_step": self.step}
+        if previous_config is not None:
+            old_train = previous_config.get("train", {})
+            changed = {k: v for k, v in to_dict(self.cfg).items() if k in old_train and old_train[k] != v}
+            if changed:
+                entry["changed"] = changed
+        history.append(entry)
+        payload["commands"] = history
+        tmp = config_path.with_suffix(".json.tmp")
+        tmp.write_text(json.dumps(payload, indent=2))
+        os.replace(tmp, config_path)
+
+    def _restart_from_zero(self, eval_path: Path) -> None:
+        """--resume of a run that stopped before its first resume checkpoint: step 0, the same config."""
+        due = min(self.cfg.checkpoint_freq, self.cfg.total_steps)
+        stale = [p for p in (self.ckpt_dir / "best.pt", self.ckpt_dir / "final.pt") if p.exists()]
+        stale += sorted(self.ckpt_dir.glob(f"{snapshot_name(0)[:5]}*.pt")) if self.ckpt_dir.is_dir() else []
+        for path in stale:
+            path.unlink()
+        _truncate_eval_history(eval_path, -1)
+        logger.warning("%s holds no resume checkpoint (the run stopped before its first one, due at step %d): "
+                       "starting it again from step 0 with its config.json%s", self.run_dir, due,
+                       f"; {len(stale)} checkpoint(s) of the earlier attempt removed" if stale else "")
+
     def _restore(self, ck: dict) -> None:
         self.agent.load_state_dict(ck)
         if "replay_buffer" in ck:
@@ -127,31 +242,19 @@ class Trainer:
         from tqdm import tqdm
 
         cfg, dcfg = self.cfg, self.dqn_config
-        self.ckpt_dir.mkdir(parents=True, exist_ok=True)
         eval_path = self.run_dir / "eval.jsonl"
         resume_path = self.ckpt_dir / RESUME_FILE
-        if resume:
-            if not resume_path.is_file():
-                raise FileNotFoundError(f"--resume: no {resume_path}; nothing to resume in {self.run_dir}")
-            self._restore(load_checkpoint(resume_path))
-            _truncate_eval_history(eval_path, self.step)
-            logger.info("resumed %s at step %d (%d transitions in the replay buffer)",
-                        self.run_dir, self.step, len(self.buffer))
-        else:
-            if resume_path.exists() or eval_path.exists():
-                raise FileExistsError(f"{self.run_dir} already holds a run; pass --resume to continue it "
-                                      f"or choose another --run-dir")
-            self.run_dir.mkdir(parents=True, exist_ok=True)
-        (self.run_dir / "config.json").write_text(json.dumps(self._config_payload(), indent=2))
+        self._start(resume, eval_path, resume_path)
+        resumed = self.step > 0  # a --resume of a run stopped before its first checkpoint starts afresh
 
         writer = SummaryWriter(str(self.run_dir), purge_step=self.step if resume else None)
-        if not resume:
+        if not resumed:
             writer.add_text("hyperparameters", _markdown_table(self._config_payload()), 0)
 
         n_envs = cfg.n_envs
         # A resumed run restarts its episodes; the seed depends on the step so arenas differ from the start's.
         # Both stay below TRAIN_SEED_LIMIT, under the validation and test arenas' seeds.
-        env_seed = (cfg.seed * 1000) % (TRAIN_SEED_LIMIT - n_envs) if not resume else int(
+        env_seed = (cfg.seed * 1000) % (TRAIN_SEED_LIMIT - n_envs) if not resumed else int(
             np.random.SeedSequence([cfg.seed, self.step]).generate_state(1)[0] % (TRAIN_SEED_LIMIT - n_envs))
         obs, _ = self.vec.reset(seed=env_seed)
         overlap = cfg.vector_mode == "async"
@@ -171,8 +274,17 @@ class Trainer:
         t_start, step_start = time.perf_counter(), self.step
         bar = tqdm(total=cfg.total_steps, initial=self.step, unit="step", disable=not cfg.progress_bar,
                    dynamic_ncols=True, mininterval=0.5)
+        # SIGINT/SIGTERM: the current vector step finishes, then a resume checkpoint at that step
+        # (see rl_sar.interrupts); an evaluation or the test set stops at once and is redone on resume.
+        stop = self._stop = StopSignals(deferred=True).install()
+        interrupted: dict[str, Any] | None = None
+        train_wall_s, test_rows = 0.0, []
         try:
-            while self.step < cfg.total_steps:
+            if self._eval_pending:
+                self._evaluate(writer, eval_path, exponential_epsilon(
+                    self.step, dcfg.eps_start, dcfg.eps_min, dcfg.eps_decay), 0.0)
+                self._eval_pending = False
+            while self.step < cfg.total_steps and not stop.requested:
                 epsilon = exponential_epsilon(self.step, dcfg.eps_start, dcfg.eps_min, dcfg.eps_decay)
                 actions = self.agent.act(obs, epsilon)
                 prev = self.step
@@ -235,16 +347,51 @@ class Trainer:
                 if self.step // cfg.eval_freq > prev // cfg.eval_freq or final:
                     self._evaluate(writer, eval_path, epsilon, time.perf_counter() - t_start)
                 if self.step // cfg.checkpoint_freq > prev // cfg.checkpoint_freq or final:
-                    save_atomic(self._checkpoint(with_buffer=True), resume_path)
+                    self._save_resume(resume_path)
+            if stop.requested:
+                clean = Interrupted(stop.signum)
+                clean.between_steps = True
+                raise clean
             save_atomic(self._checkpoint(with_buffer=False), self.ckpt_dir / "final.pt")
             train_wall_s = time.perf_counter() - t_start
             test_rows = self._test(writer)
+        except Interrupted as exc:
+            train_wall_s = train_wall_s or time.perf_counter() - t_start
+            interrupted = self._interrupted(exc, resume_path)
         finally:
+            stop.restore()
+            self._stop = None
             bar.close()
             writer.close()
         return {"step": self.step, "best": self.best, "last_eval": self.last_eval, "test": test_rows,
-                "wall_time_s": train_wall_s, "test_wall_s": time.perf_counter() - t_start - train_wall_s}
+                "wall_time_s": train_wall_s, "test_wall_s": time.perf_counter() - t_start - train_wall_s,
+                "interrupted": interrupted}
 
+    def _interrupted(self, exc: Interrupted, resume_path: Path) -> dict[str, Any]:
+        """Keep what a stop by signal allows, and say what was kept."""
+        phase = getattr(exc, "phase", None)
+        status = {"signal": exc.args[0], "signum": exc.signum, "step": self.step}
+        if phase == "_test":
+            status["kept"] = ("training had finished (final.pt); the test-set evaluation stopped and runs "
+                              "again on resume")
+        elif phase == "_evaluate" or getattr(exc, "between_steps", False):
+            # Between vector steps, or inside an evaluation (redone on resume): the state is consistent.
+            self._eval_pending = phase == "_evaluate"
+            if self._saved_step != self.step or self._eval_pending:
+                with StopSignals(deferred=True):  # a further Ctrl-C must not cut this save short
+                    self._save_resume(resume_path)
+            status["kept"] = f"saved a resume checkpoint at step {self.step} ({resume_path})"
+            if self._eval_pending:
+                status["kept"] += f"; the evaluation at step {self.step} is redone on resume"
+        elif self._saved_step is not None:
+            status["kept"] = (f"stopped at once on a second signal; the resume checkpoint of step "
+                              f"{self._saved_step} is kept ({resume_path})")
+        else:
+            status["kept"] = ("stopped at once on a second signal, before the first resume checkpoint; "
+                              "--resume starts the run again from step 0")
+        return status
+
+    @_abortable
     def _test(self, writer) -> list[dict]:
         """best.pt and final.pt on the test set (held-out arenas); rows appended to test.jsonl."""
         if not self.cfg.test_episodes:
@@ -257,6 +404,7 @@ class Trainer:
             logger.info("test set: %s", format_row(row))
         return rows
 
+    @_abortable
     def _evaluate(self, writer, eval_path: Path, epsilon: float, wall_s: float) -> None:
         cfg = self.cfg
         metrics = evaluate_policy(self.agent.greedy, self.env_config, cfg.eval_episodes, cfg.eval_arenas,

@@ -1,0 +1,93 @@
+"""Output directories of the command lines: is this path usable, does it already hold results, a free name.
+
+Both ``train.py --run-dir`` and ``eval.py --out`` check their directory before any work
+starts, so a path that is a file, lies under a file, or cannot be written is one line
+naming the flag, not a traceback an hour in.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+from pathlib import Path
+
+# What an evaluation writes into --out (rl_sar.evaluation, rl_sar.plots, the mission's snapshots).
+EVAL_FILES = ("metrics.json", "episodes.jsonl", "llm_calls.jsonl", "llm_server.log",
+              "trajectories_2d.png", "trajectory_3d.png", "llm_latency_hist.png")
+EVAL_DIRS = ("snapshots",)
+EVAL_MARKERS = ("metrics.json", "episodes.jsonl", "llm_calls.jsonl", "snapshots")
+
+
+def check_writable_dir(path: str | os.PathLike, flag: str) -> None:
+    """Raise ValueError, naming ``flag``, unless ``path`` is (or can be made) a writable directory."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{flag} {path} is a file, not a directory")
+    probe = path
+    while not probe.exists():
+        if probe.is_symlink():
+            raise ValueError(f"{flag} {path}: {probe} is a broken symbolic link")
+        if probe.parent == probe:
+            break
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        raise ValueError(f"{flag} {path}: {probe} is a file, so no directory can be made under it")
+    if probe.exists() and not os.access(probe, os.W_OK | os.X_OK):
+        what = "the directory" if probe == path else f"{probe}, where it would be made,"
+        raise ValueError(f"{flag} {path}: {what} is not writable (permission denied)")
+
+
+def make_dir(path: str | os.PathLike, flag: str) -> bool:
+    """Create ``path`` (and its parents); True if it did not exist. Failures name ``flag``."""
+    path = Path(path)
+    check_writable_dir(path, flag)
+    existed = path.is_dir()
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"{flag} {path}: cannot create it ({exc.strerror or exc})") from None
+    return not existed
+
+
+def free_name(path: str | os.PathLike) -> Path:
+    """``path`` itself if nothing is there, else the first of ``path-2``, ``path-3``, ... that is free."""
+    path = Path(path)
+    if not path.exists():
+        return path
+    n = 2
+    while True:
+        candidate = path.with_name(f"{path.name}-{n}")
+        if not candidate.exists():
+            return candidate
+        n += 1
+
+
+def evaluation_files(path: str | os.PathLike) -> list[str]:
+    """The names of an earlier evaluation's outputs found in directory ``path`` (empty: none)."""
+    path = Path(path)
+    if not path.is_dir():
+        return []
+    return [name for name in EVAL_MARKERS if (path / name).exists()]
+
+
+def clear_evaluation(path: str | os.PathLike) -> list[str]:
+    """Remove an earlier evaluation's outputs from ``path`` (for ``--overwrite``); other files stay."""
+    path = Path(path)
+    removed = []
+    for name in EVAL_FILES:
+        if (path / name).is_file():
+            (path / name).unlink()
+            removed.append(name)
+    for name in EVAL_DIRS:
+        if (path / name).is_dir():
+            shutil.rmtree(path / name)
+            removed.append(name)
+    return removed
+
+
+def remove_if_empty(path: str | os.PathLike) -> None:
+    """Remove directory ``path`` if it holds nothing (a failed run leaves no empty --out behind)."""
+    try:
+        Path(path).rmdir()
+    except OSError:
+        pass
