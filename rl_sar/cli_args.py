@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import ast
+import contextlib
 import dataclasses
 import functools
 import inspect
@@ -124,7 +125,9 @@ def _plain(text: str, cls: type, own: str) -> str:
     text = re.sub(r"\bNone\b", "none", text)
     text = re.sub(r"\bTrue\b", "true", text)
     text = re.sub(r"\bFalse\b", "false", text)
-    names = sorted((f.name for f in dataclasses.fields(cls) if f.name != own), key=len, reverse=True)
+    # Only identifiers with an underscore: a one-word field ("seed", "episodes") is also an English word.
+    names = sorted((f.name for f in dataclasses.fields(cls) if f.name != own and "_" in f.name),
+                   key=len, reverse=True)
     for name in names:
         text = re.sub(rf"(?<![\w.<>/-]){re.escape(name)}(?![\w>])", flag(name), text)
     return text
@@ -171,7 +174,8 @@ class HelpFormatter(argparse.RawDescriptionHelpFormatter):
         super().__init__(prog, **kwargs)
 
 
-def _group(parser: argparse.ArgumentParser, title: str):
+def help_group(parser: argparse.ArgumentParser, title: str):
+    """The parser's option group ``title``, made on first use (shared by add_dataclass_args)."""
     registry = parser.__dict__.setdefault("_rl_sar_groups", {})
     if title not in registry:
         registry[title] = parser.add_argument_group(title)
@@ -226,7 +230,7 @@ def add_dataclass_args(
             kwargs["type"] = hint
             kwargs["metavar"] = _metavar(field.name, hint)
         kwargs["help"] = help_text(docs.get(field.name, ""), default, cls, field.name, kind)
-        _group(parser, placed.get(field.name, title)).add_argument(flag(field.name), **kwargs)
+        help_group(parser, placed.get(field.name, title)).add_argument(flag(field.name), **kwargs)
 
 
 def flag_message(message: str, cls: type) -> str:
@@ -258,3 +262,30 @@ def dataclass_from_args(cls: type, namespace: argparse.Namespace, base: Any = No
     if base is None:
         return config_error(cls, lambda: cls(**overrides))
     return config_error(cls, lambda: dataclasses.replace(base, **overrides))
+
+
+@contextlib.contextmanager
+def native_output_silenced():
+    """Drop what C extensions write to stderr meanwhile (pybullet's "build time" banner at import).
+
+    The banner would otherwise open every --help and every error message; Python's own errors are
+    exceptions, raised after the block, so none is lost.
+    """
+    import os
+    import sys
+
+    try:
+        fd = sys.stderr.fileno()
+    except (AttributeError, OSError, ValueError):  # no real stderr (pytest capture): nothing to hide
+        yield
+        return
+    sys.stderr.flush()
+    saved = os.dup(fd)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, fd)
+        yield
+    finally:
+        os.dup2(saved, fd)
+        os.close(saved)
+        os.close(devnull)

@@ -239,6 +239,8 @@ class TrainConfig:
     def __post_init__(self) -> None:
         _positive_int(self, "total_steps", "n_envs", "eval_freq", "eval_episodes", "eval_arenas",
                       "checkpoint_freq", "torch_threads", "log_freq")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")  # numpy's SeedSequence needs it
         if self.test_episodes < 0 or (self.test_episodes and not 0 < self.test_arenas <= self.test_episodes):
             raise ValueError(f"need test_episodes >= 0 and 0 < test_arenas <= test_episodes, got "
                              f"test_episodes={self.test_episodes}, test_arenas={self.test_arenas}")

@@ -1,22 +1,41 @@
-"""``python eval.py``: run search-and-rescue missions with the frozen DQN and a planner (paper 6.4).
-
-Works offline by default: the offline planner and the checkpoint shipped in the package.
-``--planner llm`` talks to any OpenAI-compatible endpoint (``--base-url``, ``--model``,
-``--api-key-env``); ``--planner local`` starts a llama.cpp server on 127.0.0.1 (the
-``[local-llm]`` extra); ``--planner replay --cassette FILE`` answers from a recorded
-``llm_calls.jsonl``; ``--planner none`` is the pure-RL baseline.
-"""
+"""``python eval.py``: run search-and-rescue missions with the frozen DQN and a planner (paper 6.4)."""
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
 import logging
+import shlex
 import sys
 import time
 from pathlib import Path
 
-from rl_sar.cli_args import add_dataclass_args, dataclass_from_args
+from rl_sar.cli_args import (HelpFormatter, add_dataclass_args, dataclass_from_args, help_group, log_level,
+                             native_output_silenced)
+from rl_sar.interrupts import Interrupted, StopSignals, exit_code
+
+DESCRIPTION = """\
+Fly search-and-rescue missions: a story (the dispatcher's words) gives the search direction,
+a planner turns it into waypoints, the trained DQN flies them, and the camera looks for the
+victim. Each episode has its own arena and victim; every planner sees the same ones for the
+same --seed, so their results compare.
+
+Works offline by default (the offline planner and the checkpoint shipped in the package).
+Planners: offline (no network), llm (any OpenAI-compatible endpoint: --base-url, --model,
+--api-key-env), local (a small model served on 127.0.0.1 by llama.cpp; the [local-llm] extra),
+replay (answers from a recorded llm_calls.jsonl: --cassette FILE), none (the pure-RL baseline).
+
+--out DIR receives metrics.json, episodes.jsonl, llm_calls.jsonl, PNG figures and detection
+snapshots. Ctrl-C stops at once and keeps the episodes finished so far (metrics.json says partial).
+"""
+
+EPILOG = """\
+examples:
+  python eval.py --story "hiker last seen heading north-east from the car park"
+  python eval.py --planner none --episodes 50 --out eval_out/baseline
+  python eval.py --planner llm --model google/gemma-3-4b-it --out eval_out/gemma
+  python eval.py --planner replay --cassette eval_out/gemma/llm_calls.jsonl --out eval_out/gemma-replay
+"""
 
 DEFAULT_STORY = "search north-east for a missing hiker"
 LOCAL_MAX_TOKENS = 160
@@ -24,43 +43,72 @@ LOCAL_READ_TIMEOUT_S = 120.0
 
 
 def build_parser() -> argparse.ArgumentParser:
+    with native_output_silenced():
+        import pybullet  # noqa: F401  (imported here for its banner to go to /dev/null)
     from rl_sar.evaluation import PLANNERS, EvalConfig
     from rl_sar.llm.config import LLMConfig, PlannerConfig
     from rl_sar.mission import MissionConfig
 
-    parser = argparse.ArgumentParser(prog="eval.py", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--story", default=None,
-                        help=f"mission text; its direction is read from it (default: {DEFAULT_STORY!r})")
-    parser.add_argument("--all-directions", action="store_true",
-                        help="run the 8 compass directions x --episodes, one table (paper Fig. 11)")
-    parser.add_argument("--story-template", default="search {direction} for a missing hiker",
-                        help="story of each direction for --all-directions")
-    parser.add_argument("--planner", default="offline", help=f"one of {', '.join(PLANNERS)} (default: offline)")
-    parser.add_argument("--checkpoint", default=None, help="DQN checkpoint (default: the one shipped in the package)")
-    parser.add_argument("--cassette", default=None, help="llm_calls.jsonl to replay with --planner replay")
-    parser.add_argument("--local-model", default=None,
-                        help="model for --planner local: a name (see rl_sar.llm.local_models) or a .gguf path")
-    parser.add_argument("--out", default=None, help="output directory (default: eval_out/<time>_<planner>)")
-    parser.add_argument("--gui", action="store_true", help="open the PyBullet window to watch the missions")
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    parser.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
-    parser.add_argument("--log-level", default="WARNING", help="logging level (INFO shows every LLM call)")
-    add_dataclass_args(parser, EvalConfig)
-    add_dataclass_args(parser, MissionConfig)
-    add_dataclass_args(parser, LLMConfig)
-    add_dataclass_args(parser, PlannerConfig)
+    parser = argparse.ArgumentParser(
+        prog="eval.py", description=DESCRIPTION, epilog=EPILOG, formatter_class=HelpFormatter,
+        usage="%(prog)s [--story TEXT] [--planner NAME] [--episodes N] [--out DIR] [OPTION ...]")
+    what = help_group(parser, "what to run")
+    what.add_argument("--story", default=None, metavar="TEXT",
+                      help=f'mission text; the search direction is read from it (default: "{DEFAULT_STORY}")')
+    what.add_argument("--all-directions", action="store_true",
+                      help="run the 8 compass directions x --episodes, one table (paper Fig. 11)")
+    what.add_argument("--story-template", default="search {direction} for a missing hiker", metavar="TEXT",
+                      help='story of each direction for --all-directions (default: "%(default)s")')
+    what.add_argument("--planner", default="offline", metavar="NAME",
+                      help=f"one of {', '.join(PLANNERS)} (default: offline)")
+    what.add_argument("--checkpoint", default=None, metavar="FILE",
+                      help="DQN checkpoint (default: the one shipped in the package)")
+    what.add_argument("--cassette", default=None, metavar="FILE",
+                      help="llm_calls.jsonl of an earlier run, for --planner replay")
+    what.add_argument("--local-model", default=None, metavar="NAME",
+                      help="model for --planner local: a packaged model's name or a .gguf file "
+                           "(default: the smallest packaged one)")
+    out = help_group(parser, "output")
+    out.add_argument("--out", default=None, metavar="DIR",
+                     help="output directory; one that holds an evaluation is refused unless --overwrite "
+                          "(default: eval_out/<date>-<time>_<planner>)")
+    out.add_argument("--overwrite", action="store_true",
+                     help="replace the evaluation already in --out (its files and snapshots are removed first)")
+    out.add_argument("--gui", action="store_true", help="open the PyBullet window to watch the missions")
+    out.add_argument("--no-progress", action="store_true", help="no progress bar")
+    out.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
+    out.add_argument("--log-level", default="WARNING", type=log_level, metavar="LEVEL",
+                     help="how much to log: debug, info (every LLM call), warning or error (default: warning)")
+    add_dataclass_args(parser, EvalConfig, title="episodes and victim placement",
+                       groups={"what to run": ("episodes", "seed")})
+    add_dataclass_args(parser, MissionConfig, title="the mission")
+    add_dataclass_args(parser, LLMConfig, title="LLM endpoint (--planner llm or local)")
+    add_dataclass_args(parser, PlannerConfig, title="waypoint planner and its validation rules")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=args.log_level, format="%(levelname)s %(name)s: %(message)s")
+    # A Ctrl-C or SIGTERM stops at once, keeps the finished episodes and says so: no traceback.
+    with StopSignals():
+        try:
+            return _main(parser, args)
+        except Interrupted as exc:
+            print(f"eval.py: stopped by {exc.args[0]} before the first episode finished; nothing was kept",
+                  file=sys.stderr)
+            return exit_code(exc.signum)
+
+
+def _main(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    from tqdm.contrib.logging import logging_redirect_tqdm
+
     from rl_sar.evaluation import PLANNERS, EvalConfig, all_direction_stories, format_table, run_evaluation
     from rl_sar.llm.config import LLMConfig, PlannerConfig
     from rl_sar.mission import MissionConfig
+    from rl_sar.out_dirs import check_writable_dir
 
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    logging.basicConfig(level=args.log_level.upper(), format="%(levelname)s %(name)s: %(message)s")
     if args.planner not in PLANNERS:
         parser.error(f"unknown planner {args.planner!r}; choose one of {', '.join(PLANNERS)}")
     if args.all_directions and args.story is not None:
@@ -84,18 +132,23 @@ def main(argv: list[str] | None = None) -> int:
                 read_timeout_s=given.get("LLMConfig.read_timeout_s", LOCAL_READ_TIMEOUT_S))
         planner_cfg = dataclass_from_args(PlannerConfig, args)
         stories = all_direction_stories(args.story_template) if args.all_directions else [story]
+        out = Path(args.out) if args.out else Path("eval_out") / f"{time.strftime('%Y%m%d-%H%M%S')}_{args.planner}"
+        check_writable_dir(out, "--out")
+        if args.checkpoint and not Path(args.checkpoint).exists():
+            raise ValueError(f"--checkpoint {args.checkpoint}: checkpoint not found")
     except (ValueError, KeyError) as exc:
         parser.error(str(exc))
-    out = Path(args.out) if args.out else Path("eval_out") / f"{time.strftime('%Y%m%d-%H%M%S')}_{args.planner}"
     if args.planner == "llm":
         print(f"planner: LLM {llm_cfg.model} at {llm_cfg.base_url} (key from ${llm_cfg.api_key_env or '-'}); "
               f"an unreachable server falls back to the offline plan, and says so in the log", file=sys.stderr)
     try:
-        metrics = run_evaluation(stories, args.planner, out, checkpoint=args.checkpoint, eval_config=eval_cfg,
-                                 mission_config=mission_cfg, llm_config=llm_cfg, planner_config=planner_cfg,
-                                 cassette=args.cassette, local_model=args.local_model, gui=args.gui,
-                                 progress=not args.no_progress, figures=not args.no_figures)
-    except (FileNotFoundError, ValueError, RuntimeError) as exc:
+        with logging_redirect_tqdm():  # log lines above the progress bar, not over it
+            metrics = run_evaluation(stories, args.planner, out, checkpoint=args.checkpoint, eval_config=eval_cfg,
+                                     mission_config=mission_cfg, llm_config=llm_cfg, planner_config=planner_cfg,
+                                     cassette=args.cassette, local_model=args.local_model, gui=args.gui,
+                                     progress=not args.no_progress, figures=not args.no_figures,
+                                     overwrite=args.overwrite)
+    except (OSError, ValueError, RuntimeError) as exc:
         print(f"eval.py: error: {exc}", file=sys.stderr)
         return 2
     columns = {args.planner: metrics}
@@ -104,11 +157,20 @@ def main(argv: list[str] | None = None) -> int:
         columns["all"] = metrics
     print()
     print(f"story: {metrics['story'] if isinstance(metrics['story'], str) else args.story_template}")
-    print(f"planner: {args.planner}   episodes: {metrics['episodes']}   checkpoint: {metrics['checkpoint']}")
+    planned = "" if not metrics.get("partial") else f" of {metrics['episodes_planned']} (stopped early)"
+    print(f"planner: {args.planner}   episodes: {metrics['episodes']}{planned}   checkpoint: {metrics['checkpoint']}")
     print(format_table(columns))
     if metrics.get("fallbacks"):
         print(f"note: {metrics['fallbacks']} LLM answers were replaced by the offline plan (see llm_calls.jsonl)")
     print(f"outputs: {out}")
+    if metrics.get("partial"):
+        again = shlex.join(["python", "eval.py", *(sys.argv[1:] if len(sys.argv) > 1 else [])])
+        if "--overwrite" not in again:
+            again += " --overwrite"
+        print(f"eval.py: stopped by {metrics['interrupted_by']} after {metrics['episodes']} of "
+              f"{metrics['episodes_planned']} episodes; kept them in {out} (metrics.json marked partial, no figures); "
+              f"run it whole with: {again}", file=sys.stderr)
+        return exit_code(metrics["interrupted_signum"])
     return 0
 
 

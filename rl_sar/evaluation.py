@@ -30,10 +30,12 @@ from rl_sar.dqn.checkpoint import checkpoint_env_config, load_checkpoint, load_p
 from rl_sar.dqn.network import NumpyGreedyPolicy
 from rl_sar.env.sar_env import SAREnv
 from rl_sar.env.world import VICTIM_RADIUS_M, World
+from rl_sar.interrupts import Interrupted
 from rl_sar.llm.directions import DIRECTIONS, parse_direction
 from rl_sar.metrics import (EpisodeRecord, OccupancyGrid, shortest_path_length, summarize_episodes,
                             summarize_llm)
 from rl_sar.mission import BoundaryOnly, MissionConfig, MissionController, MissionResult
+from rl_sar.out_dirs import check_writable_dir, clear_evaluation, evaluation_files, free_name, make_dir, remove_if_empty
 
 logger = logging.getLogger(__name__)
 
@@ -71,6 +73,8 @@ class EvalConfig:
     def __post_init__(self) -> None:
         if not isinstance(self.episodes, int) or self.episodes <= 0:
             raise ValueError(f"episodes must be an integer > 0, got {self.episodes!r}")
+        if not isinstance(self.seed, int) or isinstance(self.seed, bool) or self.seed < 0:
+            raise ValueError(f"seed must be an integer >= 0, got {self.seed!r}")
         lo, hi = self.victim_distance_m
         if not 0 < lo <= hi:
             raise ValueError(f"victim_distance_m must satisfy 0 < low <= high, got {self.victim_distance_m}")
@@ -158,8 +162,14 @@ def mission_env_config(checkpoint_env: dict, mission: MissionConfig) -> EnvConfi
 
 
 def evaluate_story(story: str, planner, env: SAREnv, controller: MissionController, cfg: EvalConfig,
-                   out_dir: Path, call_log=None, progress: bool = True, label: str = "") -> dict[str, Any]:
-    """Run ``cfg.episodes`` missions of ``story`` and return the per-episode results."""
+                   out_dir: Path, call_log=None, progress: bool = True, label: str = "",
+                   episodes_path: Optional[Path] = None) -> dict[str, Any]:
+    """Run ``cfg.episodes`` missions of ``story`` and return the per-episode results.
+
+    With ``episodes_path``, each episode's line is appended to it as the episode ends, so that an
+    interrupted evaluation keeps every finished episode. A SIGINT/SIGTERM (``Interrupted``) ends the
+    loop: the result then holds the finished episodes and ``interrupted``, the exception.
+    """
     from tqdm import tqdm
 
     if not isinstance(story, str) or not story.strip():
@@ -171,6 +181,21 @@ def evaluate_story(story: str, planner, env: SAREnv, controller: MissionControll
     grids = {}
     snapshots = out_dir / "snapshots"
     bar = tqdm(range(cfg.episodes), desc=label or direction, unit="ep", disable=not progress, dynamic_ncols=True)
+    interrupted = None
+    try:
+        _run_episodes(bar, story, parse, planner, env, controller, cfg, snapshots, call_log, records,
+                      episodes_out, grids, episodes_path)
+    except Interrupted as exc:  # the episode in flight is dropped; the finished ones are kept
+        interrupted = exc
+    finally:
+        bar.close()
+    return {"direction": direction, "direction_found": parse.found, "records": records, "episodes": episodes_out,
+            "grids": grids, "interrupted": interrupted}
+
+
+def _run_episodes(bar, story, parse, planner, env, controller, cfg, snapshots, call_log, records, episodes_out,
+                  grids, episodes_path) -> None:
+    direction = parse.direction
     for i in bar:
         arena_seed = EVAL_ARENA_SEED_BASE + 1000 * cfg.seed + i
         env.reset(seed=arena_seed)
@@ -193,9 +218,10 @@ def evaluate_story(story: str, planner, env: SAREnv, controller: MissionControll
                 "start": list(ep.start), "victim": list(ep.victim),
                 "shortest_path_m": shortest if math.isfinite(shortest) else None, **result.to_json()}
         episodes_out.append(line)
+        if episodes_path is not None:
+            with open(episodes_path, "a") as fh:
+                fh.write(json.dumps(line, allow_nan=False) + "\n")
         bar.set_postfix(outcome=result.outcome, steps=result.steps)
-    return {"direction": direction, "direction_found": parse.found, "records": records, "episodes": episodes_out,
-            "grids": grids}
 
 
 def summarize(story: str, direction: str, planner_kind: str, records: Sequence[EpisodeRecord],
@@ -241,6 +267,8 @@ def summarize(story: str, direction: str, planner_kind: str, records: Sequence[E
 
 
 RESULT_ROWS = (  # (metrics.json key, label, format): eval.py's table and scripts/results_table.py
+    # The victims are placed along the direction read from the story: a misread shows here, not in the rates.
+    ("direction", "direction read from the story", "{}"),
     ("success_rate", "success rate", "{:.2f}"),
     ("collision_rate", "collision rate", "{:.2f}"),
     ("timeout_rate", "timeout rate", "{:.2f}"),
@@ -284,13 +312,28 @@ def run_evaluation(stories: Sequence[str], planner_kind: str, out_dir: str | Pat
                    checkpoint: Optional[str] = None, eval_config: EvalConfig = EvalConfig(),
                    mission_config: MissionConfig = MissionConfig(), llm_config=None, planner_config=None,
                    cassette: Optional[str] = None, local_model: Optional[str] = None, gui: bool = False,
-                   progress: bool = True, figures: bool = True) -> dict[str, Any]:
-    """Evaluate one planner on ``stories``; writes the ``--out`` directory and returns metrics.json's content."""
+                   progress: bool = True, figures: bool = True, overwrite: bool = False) -> dict[str, Any]:
+    """Evaluate one planner on ``stories``; writes the ``--out`` directory and returns metrics.json's content.
+
+    An ``out_dir`` that already holds an evaluation is refused (FileExistsError naming a free name),
+    unless ``overwrite``: then that evaluation's files are removed first, so old and new never mix.
+    Everything that can fail on bad input is checked before the directory is made; a failure leaves
+    no empty directory behind. A SIGINT/SIGTERM keeps the finished episodes: metrics.json then has
+    ``partial: true``, ``interrupted_by`` and ``episodes_planned``.
+    """
     from rl_sar.llm import PlannerConfig
 
     t0 = time.perf_counter()
     out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    check_writable_dir(out_dir, "--out")
+    earlier = evaluation_files(out_dir)
+    if earlier and not overwrite:
+        raise FileExistsError(f"--out {out_dir} already holds an evaluation ({', '.join(earlier)}); choose "
+                              f"another --out (e.g. {free_name(out_dir)}) or pass --overwrite to replace it")
+    if cassette and Path(cassette).resolve() == (out_dir / "llm_calls.jsonl").resolve():
+        raise ValueError(f"--cassette {cassette} is the file this run writes; use another --out")
+    if planner_kind == "replay" and cassette:
+        check_cassette(cassette)
     for story in stories:
         if not isinstance(story, str) or not story.strip():
             raise ValueError(f"the story must be a non-empty text, got {story!r}")
@@ -298,13 +341,62 @@ def run_evaluation(stories: Sequence[str], planner_kind: str, out_dir: str | Pat
         raise ValueError(f"unknown planner {planner_kind!r}; choose one of {', '.join(PLANNERS)}")
     ck_path = Path(checkpoint) if checkpoint else default_checkpoint()
     ck = load_checkpoint(ck_path)
+    if not isinstance(ck.get("env_config"), dict):
+        raise ValueError(f"checkpoint {ck_path} holds no env_config: it cannot say which env it was trained in")
     env_cfg = mission_env_config(ck["env_config"], mission_config)
     env = SAREnv(env_cfg, render_mode="human" if gui else None)
-    net = load_policy(ck_path, int(np.prod(env.observation_space.shape)), int(env.action_space.n))
+    try:
+        net = load_policy(ck_path, int(np.prod(env.observation_space.shape)), int(env.action_space.n))
+    except BaseException:
+        env.close()
+        raise
     planner_config = planner_config or PlannerConfig()
-    for name in ("episodes.jsonl", "llm_calls.jsonl"):
-        if (out_dir / name).exists():
-            (out_dir / name).unlink()  # a rerun into the same --out starts these files afresh
+    try:
+        created = make_dir(out_dir, "--out")
+    except BaseException:
+        env.close()
+        raise
+    if overwrite and earlier:
+        logger.warning("--overwrite: replacing the evaluation in %s (%s)", out_dir, ", ".join(clear_evaluation(out_dir)))
+    try:
+        return _run_into(out_dir, stories, planner_kind, ck_path, ck, env, env_cfg, net, t0, eval_config,
+                         mission_config, llm_config, planner_config, cassette, local_model, progress, figures)
+    except BaseException as exc:
+        if isinstance(exc, Interrupted):
+            clear_evaluation(out_dir)  # stopped before an episode finished: nothing worth keeping
+        if created:
+            remove_if_empty(out_dir)
+        raise
+
+
+def check_cassette(cassette: str | Path) -> None:
+    """Raise ValueError naming ``--cassette`` unless it is a readable ``llm_calls.jsonl`` of JSON objects."""
+    from rl_sar.llm.recorder import read_calls
+
+    path = Path(cassette)
+    target = path / "llm_calls.jsonl" if path.is_dir() else path
+    if not target.is_file():
+        where = f"{path} is a directory without an llm_calls.jsonl" if path.is_dir() else f"no such file: {path}"
+        raise ValueError(f"--cassette {cassette}: {where}")
+    try:
+        calls = read_calls(target)
+    except UnicodeDecodeError:
+        raise ValueError(f"--cassette {cassette}: not a text file (an llm_calls.jsonl is JSON lines)") from None
+    except ValueError as exc:
+        raise ValueError(f"--cassette {cassette}: {exc}") from None
+    except OSError as exc:
+        raise ValueError(f"--cassette {cassette}: cannot read it ({exc.strerror or exc})") from None
+    bad = next((i for i, call in enumerate(calls, start=1) if not isinstance(call, dict)), None)
+    if bad is not None:
+        raise ValueError(f"--cassette {cassette}: line {bad} is not a JSON object, so not a recorded LLM call")
+    if not calls:
+        raise ValueError(f"--cassette {cassette} holds no recorded calls")
+
+
+def _run_into(out_dir, stories, planner_kind, ck_path, ck, env, env_cfg, net, t0, eval_config, mission_config,
+              llm_config, planner_config, cassette, local_model, progress, figures) -> dict[str, Any]:
+    """run_evaluation once the inputs are checked and ``out_dir`` is ready (it closes ``env``)."""
+    interrupted = None
     server = None
     try:
         if planner_kind == "local":
@@ -327,18 +419,20 @@ def run_evaluation(stories: Sequence[str], planner_kind: str, out_dir: str | Pat
             for story in stories:
                 stats_before = planner.stats.to_dict() if hasattr(planner, "stats") else None
                 res = evaluate_story(story, planner, env, controller, eval_config, out_dir, call_log,
-                                     progress, label=f"{planner_kind}:{parse_direction(story).direction}")
+                                     progress, label=f"{planner_kind}:{parse_direction(story).direction}",
+                                     episodes_path=out_dir / "episodes.jsonl")
                 stats_after = planner.stats.to_dict() if hasattr(planner, "stats") else None
                 nav = _stats_delta(stats_before, stats_after)
-                per_direction[res["direction"]] = summarize(
-                    story, res["direction"], planner_kind, res["records"], nav, eval_config, mission_config,
-                    {"step_dt_s": env_cfg.dt})
+                if res["records"]:
+                    per_direction[res["direction"]] = summarize(
+                        story, res["direction"], planner_kind, res["records"], nav, eval_config, mission_config,
+                        {"step_dt_s": env_cfg.dt})
                 all_records += res["records"]
                 all_episodes += res["episodes"]
                 all_grids.update(res["grids"])
-                with open(out_dir / "episodes.jsonl", "a") as fh:
-                    for line in res["episodes"]:
-                        fh.write(json.dumps(line, allow_nan=False) + "\n")
+                if res["interrupted"] is not None:
+                    interrupted = res["interrupted"]
+                    break
         finally:
             closer()
         nav_total = planner.stats.to_dict() if hasattr(planner, "stats") else None
@@ -346,6 +440,8 @@ def run_evaluation(stories: Sequence[str], planner_kind: str, out_dir: str | Pat
         if server is not None:
             server.stop()
         env.close()
+    if interrupted is not None and not all_records:
+        raise interrupted
     wall = time.perf_counter() - t0
     story_field = stories[0] if len(stories) == 1 else list(stories)
     direction_field = next(iter(per_direction)) if len(per_direction) == 1 else "all"
@@ -362,8 +458,13 @@ def run_evaluation(stories: Sequence[str], planner_kind: str, out_dir: str | Pat
                         mission_config, extra)
     if len(per_direction) > 1:
         metrics["per_direction"] = per_direction
+    metrics["partial"] = interrupted is not None
+    metrics["episodes_planned"] = eval_config.episodes * len(stories)
+    if interrupted is not None:
+        metrics["interrupted_by"] = interrupted.args[0]
+        metrics["interrupted_signum"] = interrupted.signum
     (out_dir / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False))
-    if figures:
+    if figures and interrupted is None:  # an interrupted run stops now, not after the figures
         from rl_sar.plots import write_figures
         write_figures(out_dir, all_episodes, all_grids, (nav_total or {}).get("latencies_s", []))
     return metrics

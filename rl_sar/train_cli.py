@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 from rl_sar.cli_args import (HelpFormatter, add_dataclass_args, config_error, dataclass_from_args, flag,
-                             log_level)
+                             log_level, native_output_silenced)
 from rl_sar.config import DQNConfig, EnvConfig, TrainConfig
 from rl_sar.interrupts import Interrupted, StopSignals, exit_code
 
@@ -168,6 +168,8 @@ def _main(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     except (ValueError, FileNotFoundError) as exc:  # a bad value or no run to resume: say which, as argparse does
         parser.error(str(exc))
 
+    with native_output_silenced():
+        import pybullet  # noqa: F401  (imported here for its banner to go to /dev/null)
     from rl_sar.dqn.trainer import Trainer
 
     # Async envs run in forked workers: they ignore the signals, which the main process handles for all.
