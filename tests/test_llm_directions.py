@@ -10,7 +10,13 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from rl_sar.llm import directions
 from rl_sar.llm.directions import DIRECTIONS, boundary_target, direction_vector, parse_direction
+
+
+@pytest.fixture(autouse=True)
+def _fresh_warnings():
+    directions._WARNED.clear()  # each test sees the once-per-story warnings afresh
 
 PHRASINGS = [
     ("search north-east for a missing hiker", "northeast"),
@@ -40,10 +46,10 @@ PHRASINGS = [
     ("northbound trail", "north"),
     ("N", "north"),
     ("northerly winds, climber missing", "north"),
-    # Several directions: the first mentioned wins.
+    # Several directions: the first mentioned wins unless the words around them say otherwise.
     ("search north-east of the dam, the road runs south", "northeast"),
     ("west first, then north", "west"),
-    ("from the SE gate go north", "southeast"),
+    ("from the SE gate go north", "north"),  # where to go, not where from
 ]
 
 
@@ -117,3 +123,64 @@ def test_boundary_target_is_on_the_square_along_the_direction(x, y, name):
     assert abs(travel[0] * v[1] - travel[1] * v[0]) < 1e-6  # on the ray
     assert target[2] == 1.5
     assert math.isfinite(float(np.linalg.norm(travel)))
+
+
+# Where not to look, and where the person was last seen heading: the flown direction is the one meant.
+MEANT = [
+    ("do not go north, search south", "south", ["north"]),
+    ("don't search the north; he went east", "east", ["north"]),
+    ("avoid the north and search the east", "east", ["north"]),
+    ("not north but south", "south", ["north"]),
+    ("no need to search the north, look to the east", "east", ["north"]),
+    ("search the east side, not the north", "east", ["north"]),
+    ("North is already searched; try the west", "west", ["north"]),
+    ("the north has been cleared, he went east", "east", ["north"]),
+    ("stay out of the west; the child walked toward the south-east", "southeast", ["west"]),
+    ("the missing climber is somewhere NE, definitely not SW", "northeast", ["southwest"]),
+    ("hiker last seen heading north-east from the car park", "northeast", []),
+    ("came from the south, heading west", "west", []),
+    ("last seen north of the lake, heading east", "east", []),
+    ("he has not been seen since heading north", "north", []),  # "not" belongs to "seen", not to north
+]
+
+
+@pytest.mark.parametrize("story, expected, avoided", MEANT)
+def test_directions_to_avoid_and_headings_are_read_as_meant(story, expected, avoided, caplog):
+    with caplog.at_level(logging.WARNING, logger="rl_sar.llm.directions"):
+        parse = parse_direction(story)
+    assert parse.direction == expected, [(m.text, m.role) for m in parse.mentions]
+    assert list(parse.avoided) == avoided
+    assert not parse.ambiguous and not caplog.records  # settled: nothing to warn about
+
+
+@pytest.mark.parametrize("story, expected", [
+    ("do not go north", "south"),                 # only a direction to avoid: fly away from it
+    ("don't search north or east", "southwest"),
+    ("anywhere but the west", "east"),
+])
+def test_a_story_naming_only_directions_to_avoid_flies_away_from_them_and_warns(story, expected, caplog):
+    with caplog.at_level(logging.WARNING, logger="rl_sar.llm.directions"):
+        parse = parse_direction(story)
+    assert parse.direction == expected and parse.ambiguous
+    assert "avoid" in caplog.text and expected in caplog.text
+
+
+def test_an_ambiguous_story_warns_once_at_the_default_level_with_a_short_excerpt(caplog):
+    story = "west first, then north. " + "The hiker wore a red jacket. " * 400  # ~12 kB
+    with caplog.at_level(logging.WARNING, logger="rl_sar.llm.directions"):
+        for _ in range(3):  # evaluation parses a story once per episode
+            parse = parse_direction(story)
+    assert parse.direction == "west" and parse.ambiguous
+    warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1
+    text = warnings[0].getMessage()
+    assert "west" in text and "north" in text and len(text) < 300 and f"{len(story)} characters" in text
+
+
+def test_the_no_direction_warning_is_given_once_and_short(caplog):
+    story = "a hiker is missing near the old mill. " * 300
+    with caplog.at_level(logging.WARNING, logger="rl_sar.llm.directions"):
+        for _ in range(3):
+            parse_direction(story)
+    warnings = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert len(warnings) == 1 and len(warnings[0]) < 300 and "defaulting to north" in warnings[0]

@@ -5,13 +5,29 @@ World frame: +X is east, +Y is north, +Z is up, so north is (0, 1, 0) and north-
 boundary target within +-50 m"; if no direction is found it defaults to north (paper 5.2,
 "Default Direction").
 
-Rule for a story naming several directions: the first one mentioned wins. A dispatcher
-usually states the search area first ("search north-east of the dam, the road runs south"),
-and "first" is a rule a reader can predict; every mention is kept in ``DirectionParse.mentions``.
+Rule for a story naming several directions. Each mention gets a role from the words around it,
+in its own clause (clauses end at punctuation and at "but", "then", "since", "after", ...):
+
+- *avoid*: "do not go north", "avoid the north", "anywhere but north", "not north",
+  "north is already searched / cleared / ruled out": never flown.
+- *heading*: "search / look / head / fly north", "last seen heading north", "walked north",
+  "towards the north": the strongest evidence of where to search.
+- *seen*: "last seen north of the camp": a position, weaker than a heading.
+- *origin*: "from the SE gate", "came from the south": where someone started, the weakest.
+- *plain*: any other mention.
+
+The direction flown is the first mention of the strongest role that is not avoided. When
+that leaves two different directions tied ("west first, then north"), or every direction
+named is one to avoid (the direction away from them is flown), the story is ambiguous: the
+parse says so (``ambiguous``) and a warning names what was chosen. Every mention is kept in
+``DirectionParse.mentions`` with its role. Warnings are given once per story, with a short
+excerpt of it, however many times the story is parsed.
 """
 
 from __future__ import annotations
 
+import bisect
+import dataclasses
 import logging
 import math
 import re
@@ -74,6 +90,8 @@ class Mention:
     """The matched phrase as written."""
     start: int
     """Character offset of the phrase in the story."""
+    role: str = "plain"
+    """How the story uses it: avoid, heading, seen, origin or plain (see the module docstring)."""
 
 
 @dataclass(frozen=True)
@@ -88,6 +106,10 @@ class DirectionParse:
     """False when the story named no direction and the default (north) was used."""
     mentions: tuple[Mention, ...] = ()
     """Every direction phrase found, in story order."""
+    ambiguous: bool = False
+    """True when the story did not settle the direction (a tie, or only directions to avoid)."""
+    avoided: tuple[str, ...] = ()
+    """Directions the story says not to search."""
 
 
 def direction_vector(name: str) -> np.ndarray:
@@ -119,24 +141,115 @@ def find_mentions(story: str) -> list[Mention]:
     return mentions
 
 
+# Clause boundaries: a negation or a cue word does not reach past these.
+_BOUNDARY = re.compile(
+    r"[.;:!?()\[\]\n\u2014\u2013]|,|"
+    r"\b(?:(?<!anywhere )(?<!everywhere )(?<!nowhere )(?<!all )but|however|instead|though|although|since|after|"
+    r"before|when|because|while|whereas|until|unless|then|so|who|which|where|whereas)\b",
+    re.IGNORECASE)
+_NEGATION = re.compile(
+    r"\b(?:not|never|no|nor|don'?t|doesn'?t|didn'?t|won'?t|shouldn'?t|isn'?t|wasn'?t|aren'?t|avoid(?:ing)?|"
+    r"except|excluding|exclude|skip(?:ping)?|ignore|other\s+than|rather\s+than|instead\s+of|anywhere\s+but|"
+    r"everywhere\s+but|all\s+but|nowhere|(?:stay|keep)\s+(?:out\s+of|away\s+from|clear\s+of)|away\s+from)\b",
+    re.IGNORECASE)
+# A new verb after a conjunction starts a new phrase that a negation before it does not cover:
+# "avoid the north and search the east".
+_CUE_VERB = (r"(?:search(?:ing)?|look(?:ing)?|head(?:ing|ed)?|go(?:ing)?|went|fly(?:ing)?|check(?:ing)?|"
+             r"sweep(?:ing)?|try|focus(?:ing)?|walk(?:ed|ing)?|hik(?:ed|ing)|mov(?:ed|ing)|travel(?:l?ed|l?ing)?|"
+             r"wander(?:ed|ing)|ran|run(?:ning)?|drove|driving|set\s+off|making\s+for|bound\s+for)")
+_RESET = re.compile(r"\b(?:and|or)\s+(?:\w+\s+){0,2}?" + _CUE_VERB + r"\b", re.IGNORECASE)
+_HEADING = re.compile(r"\b(?:" + _CUE_VERB + r"|toward(?:s)?|into)\b(?:\s+\w+){0,3}\s*$", re.IGNORECASE)
+_SEEN = re.compile(r"\b(?:last\s+seen|seen|spotted|sighted|found|located|reported|lives?)\b(?:\s+\w+){0,3}\s*$",
+                   re.IGNORECASE)
+_ORIGIN = re.compile(r"\b(?:from|came|coming|entered|started|left|leaving)\b(?:\s+\w+){0,3}\s*$", re.IGNORECASE)
+_AVOID_AFTER = re.compile(
+    r"^[\s\-\u2010-\u2015]*(?:side|area|sector|part|quadrant|woods?|slope|ridge)?\s*"
+    r"(?:is|was|are|were|has\s+been|have\s+been|had\s+been|'s)?\s*(?:already\s+|all\s+|fully\s+)?"
+    r"(?:been\s+)?(?:not\b|searched|cleared|covered|checked|done|clear\b|ruled\s+out|excluded|off[\s-]limits|"
+    r"closed|empty|a\s+dead\s+end)",
+    re.IGNORECASE)
+_STRENGTH = {"heading": 3, "seen": 2, "plain": 1, "origin": 0}
+_WARNED: set = set()
+
+
+def _clauses(story: str) -> list[int]:
+    """Offsets where a clause begins (0 and the end of every boundary)."""
+    return [0] + [m.end() for m in _BOUNDARY.finditer(story)]
+
+
+def _role(story: str, mention: Mention, cuts: list[int]) -> str:
+    end = mention.start + len(mention.text)
+    before = story[cuts[bisect.bisect_right(cuts, mention.start) - 1]:mention.start]
+    following = _BOUNDARY.search(story, end)
+    after = story[end:following.start() if following else len(story)]
+    negations = list(_NEGATION.finditer(before))
+    if negations and not _RESET.search(before[negations[-1].end():]):
+        return "avoid"
+    if _AVOID_AFTER.match(after):
+        return "avoid"
+    for role, pattern in (("heading", _HEADING), ("seen", _SEEN), ("origin", _ORIGIN)):
+        if pattern.search(before[-80:]):  # the cue words sit right before the mention
+            return role
+    return "plain"
+
+
+def _excerpt(story: str, limit: int = 60) -> str:
+    flat = " ".join(story.split())
+    if len(flat) <= limit:
+        return repr(flat)
+    return repr(flat[:limit].rstrip() + "...") + f" ({len(story)} characters)"
+
+
+def _warn_once(story: str, message: str, *args) -> None:
+    """A warning per story and message, however often the story is parsed (evaluation parses it per episode)."""
+    key = (hash(story), message)
+    if key in _WARNED:
+        return
+    if len(_WARNED) > 1024:
+        _WARNED.clear()
+    _WARNED.add(key)
+    logger.warning(message, *args)
+
+
 def parse_direction(story: str) -> DirectionParse:
-    """Read the mission direction from a story (paper 6.3); the first direction mentioned wins.
+    """Read the mission direction from a story (paper 6.3; the rules are in the module docstring).
 
     Raises ValueError on an empty story. With no direction found, returns north with
     ``found=False`` and logs a warning (paper 5.2, "Default Direction").
     """
     if not isinstance(story, str) or not story.strip():
         raise ValueError(f"story must be a non-empty text, got {story!r}")
-    mentions = find_mentions(story)
+    cuts = _clauses(story)
+    mentions = [dataclasses.replace(m, role=_role(story, m, cuts)) for m in find_mentions(story)]
     if not mentions:
-        logger.warning("no direction in story %r; defaulting to %s", story, DEFAULT_DIRECTION)
+        _warn_once(story, "no direction in the story %s; defaulting to %s", _excerpt(story), DEFAULT_DIRECTION)
         return DirectionParse(DEFAULT_DIRECTION, direction_vector(DEFAULT_DIRECTION), False, ())
-    chosen = mentions[0].direction
-    others = sorted({m.direction for m in mentions} - {chosen})
-    if others:
-        logger.info("story names several directions %s; the first mentioned, %s, is used",
-                    [m.text for m in mentions], chosen)
-    return DirectionParse(chosen, direction_vector(chosen), True, tuple(mentions))
+    avoided = tuple(dict.fromkeys(m.direction for m in mentions if m.role == "avoid"))
+    usable = [m for m in mentions if m.role != "avoid" and m.direction not in avoided]
+    if not usable:
+        chosen = _away_from(avoided)
+        _warn_once(story, "the story %s names only directions to avoid (%s); flying away from them, %s",
+                   _excerpt(story), ", ".join(avoided), chosen)
+        return DirectionParse(chosen, direction_vector(chosen), True, tuple(mentions), ambiguous=True,
+                              avoided=avoided)
+    best = max(_STRENGTH[m.role] for m in usable)
+    top = [m for m in usable if _STRENGTH[m.role] == best]
+    chosen = top[0].direction
+    tied = list(dict.fromkeys(m.direction for m in top))
+    ambiguous = len(tied) > 1
+    if ambiguous:
+        _warn_once(story, "the story %s names several directions (%s) and does not say which to search; "
+                   "flying the first, %s", _excerpt(story), ", ".join(tied), chosen)
+    elif len({m.direction for m in mentions}) > 1:
+        logger.info("story names several directions %s; %s is used (%s)",
+                    [f"{m.text} ({m.role})" for m in mentions], chosen, top[0].role)
+    return DirectionParse(chosen, direction_vector(chosen), True, tuple(mentions), ambiguous=ambiguous,
+                          avoided=avoided)
+
+
+def _away_from(avoided: tuple[str, ...]) -> str:
+    """The compass direction farthest from the nearest avoided one (north alone: south)."""
+    return min(DIRECTIONS, key=lambda n: max(float(np.dot(DIRECTIONS[n][1], DIRECTIONS[a][1])) for a in avoided))
 
 
 def boundary_target(start: np.ndarray, vector: np.ndarray, bounds_m: float, altitude_m: float) -> np.ndarray:
