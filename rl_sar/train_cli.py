@@ -124,6 +124,8 @@ def _typed(value) -> str:
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    with native_output_silenced():
+        import pybullet  # noqa: F401  (imported first, so that its banner goes to /dev/null)
     logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     # Until the training loop takes over, a Ctrl-C or SIGTERM stops at once, without a traceback.
     with StopSignals() as outer:
@@ -168,8 +170,6 @@ def _main(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     except (ValueError, FileNotFoundError) as exc:  # a bad value or no run to resume: say which, as argparse does
         parser.error(str(exc))
 
-    with native_output_silenced():
-        import pybullet  # noqa: F401  (imported here for its banner to go to /dev/null)
     from rl_sar.dqn.trainer import Trainer
 
     # Async envs run in forked workers: they ignore the signals, which the main process handles for all.

@@ -156,11 +156,13 @@ def load_checkpoint_or_previous(path: str | os.PathLike) -> tuple[dict[str, Any]
     try:
         return load_checkpoint(path), path, None
     except (FileNotFoundError, ValueError) as exc:
-        problem = str(exc)
+        problem, missing = str(exc), isinstance(exc, FileNotFoundError)
     prev = previous_path(path)
     try:
         return load_checkpoint(prev), prev, problem
     except FileNotFoundError:
+        if missing:
+            raise FileNotFoundError(f"no resume checkpoint: neither {path} nor {prev}") from None
         raise ValueError(problem) from None
     except ValueError as exc:
         raise ValueError(f"{problem}; and the previous one: {exc}") from None
