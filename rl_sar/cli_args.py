@@ -122,6 +122,7 @@ def _plain(text: str, cls: type, own: str) -> str:
     text = re.sub(r":[a-z]+:`~?([^`]+)`", r"\1", text)
     text = re.sub(r"``([^`]+)``", r"\1", text)
     text = re.sub(r"`([^`]+)`", r"\1", text)
+    text = re.sub(r"\b[A-Z]\w*Config\.(\w+)", lambda m: flag(m.group(1)), text)  # another class's field
     text = re.sub(r"\bNone\b", "none", text)
     text = re.sub(r"\bTrue\b", "true", text)
     text = re.sub(r"\bFalse\b", "false", text)

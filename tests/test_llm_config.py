@@ -52,7 +52,7 @@ def test_command_line_is_generated_from_the_configs():
     add_dataclass_args(parser, PlannerConfig)
     add_dataclass_args(parser, LLMConfig)
     help_text = " ".join(parser.format_help().split())
-    assert "Longest hop the DQN was trained for: its training goals are 3-10 m away, m." in help_text
+    assert "Longest hop the DQN was trained for: its training goals are 3-10 m away; default: 10 m" in help_text
     ns = parser.parse_args(["--spacing-m", "4", "--prompt", "waypoints", "--json-schema", "true",
                             "--base-url", "http://127.0.0.1:8080/v1"])
     assert dataclass_from_args(PlannerConfig, ns) == PlannerConfig(spacing_m=4.0, prompt="waypoints")
