@@ -44,6 +44,8 @@ def main() -> int:
     parser.add_argument("--local-read-timeout-s", type=float, default=120.0,
                         help="how long the local planners wait for a reply, s")
     parser.add_argument("--out", default="eval_out/results")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="replace the evaluations already under --out (refused otherwise)")
     args = parser.parse_args()
     out = Path(args.out)
     wanted = [d.strip().lower() for d in args.directions.split(",") if d.strip()]
@@ -66,7 +68,8 @@ def main() -> int:
                                       read_timeout_s=args.local_read_timeout_s)
         t0 = time.perf_counter()
         metrics = run_evaluation(stories, kind, out / name, checkpoint=args.checkpoint, eval_config=cfg,
-                                 mission_config=mission, llm_config=llm, local_model=args.local_model)
+                                 mission_config=mission, llm_config=llm, local_model=args.local_model,
+                                 overwrite=args.overwrite)
         columns[name] = metrics
         print(f"{name}: success {metrics['success_rate']:.2f} in {time.perf_counter() - t0:.0f} s", file=sys.stderr)
         by_rule = {k: v for k, v in metrics["hallucinations_by_rule"].items() if v}
