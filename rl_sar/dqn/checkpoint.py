@@ -103,8 +103,6 @@ def load_checkpoint(path: str | os.PathLike) -> dict[str, Any]:
         raise ValueError(f"cannot read checkpoint {path}: {reason}") from None
     if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
         raise ValueError(f"{path} is not an rl_sar DQN checkpoint (format {CHECKPOINT_FORMAT!r})")
-    if not isinstance(ck.get("q_net"), dict):
-        raise ValueError(f"{path} is not an rl_sar DQN checkpoint: it holds no q_net state dict")
     return ck
 
 
@@ -179,7 +177,9 @@ def checkpoint_env_config(env_config: dict[str, Any]) -> EnvConfig:
 def load_policy(path: str | os.PathLike, obs_dim: int | None = None, n_actions: int | None = None) -> QNetwork:
     """The frozen Q-network of a checkpoint, checked against the env's shapes when given."""
     ck = load_checkpoint(path)
-    q_state = ck["q_net"]
+    q_state = ck.get("q_net")
+    if not isinstance(q_state, dict):
+        raise ValueError(f"checkpoint {path} holds no Q-network (no q_net state dict)")
     ck_obs, ck_act, hidden = network_shapes(q_state)
     if obs_dim is not None and n_actions is not None:
         check_shapes(q_state, obs_dim, n_actions, source=f"checkpoint {path}")
