@@ -197,7 +197,7 @@ def add_dataclass_args(
     docs = field_docs(cls)
     if title is None:
         first = (cls.__doc__ or cls.__name__).strip().splitlines()[0]
-        title = re.sub(r"\s*\((?:paper|DESIGN)[^)]*\)", "", first).rstrip(".")
+        title = re.sub(r"\s*\([^)]*\)\s*\.?$", "", first).rstrip(".")  # a closing source remark
         title = title[0].lower() + title[1:] if title[:1].isupper() and not title[:2].isupper() else title
     placed = {name: group_title for group_title, names in (groups or {}).items() for name in names}
     skip = set(skip)
