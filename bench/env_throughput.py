@@ -15,7 +15,7 @@ Cases
 - camera frames/s (320x240 and 160x120, ER_TINY_RENDERER) and the arena build time (generate_world +
   Simulator.build) in default arenas.
 
-Targets (issue 2): one env >= 0.5 x floor; the training vector env (sync, 4 envs) >= 1.0 x one env per step.
+Targets: one env >= 0.7 x floor (aim 0.8); the training vector env (4 envs) >= 1.0 x one env per step.
 
     python bench/env_throughput.py                 # about 2 minutes
     python bench/env_throughput.py --reps 5 --seconds 5

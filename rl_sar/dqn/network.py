@@ -35,8 +35,8 @@ class NumpyGreedyPolicy:
     """argmax_a Q_theta(s, a) computed in numpy on views of the network's weights.
 
     Acting needs no gradient and works on a handful of observations at a time,
-    where torch's per-call overhead dominates (``shared/perf-baseline.md``
-    section 5: about 94 us per forward pass, 19 us in numpy). The arrays are
+    where torch's per-call overhead dominates (measured on a 2-core CPU:
+    about 94 us per torch forward pass, 19 us in numpy). The arrays are
     views of the parameters' storage, and the optimizer updates them in place,
     so this policy always acts with the current weights.
     """

@@ -1,7 +1,11 @@
 """The training loop of paper Fig. 3: a vector of SAR envs, epsilon-greedy DQN, replay, evaluation, resume.
 
-This is where the DQN meets the environment (DESIGN.md's layering rule): the
-agent and the buffer see only arrays; this module builds the envs.
+This is where the DQN meets the environment (the layering rule of
+docs/architecture.md): the agent and the buffer see only arrays; this module
+builds the envs. One training step, top to bottom, is :meth:`Trainer._training_step`
+(act, learn, step the envs, store); :meth:`Trainer.run` is the loop around it with
+the periodic tasks (target sync, logs, validation, checkpoints), each due when
+the step count crosses a multiple of its period (:func:`crossed`).
 
 Counting: a *step* is one transition, as Stable-Baselines3 counts
 ``total_timesteps``; with 4 envs one vector step is 4 steps. ``train_freq``,
@@ -12,30 +16,59 @@ schedule all count transitions.
 from __future__ import annotations
 
 import collections
+import functools
 import json
 import logging
 import os
-import platform
-import sys
 import time
 from pathlib import Path
-from typing import Any, Callable, Optional, Sequence
+from typing import Any, Callable
 
 import numpy as np
 import torch
 
-from rl_sar.config import MAX_EPISODE_STEPS, DQNConfig, EnvConfig, TrainConfig, from_dict, to_dict
+from rl_sar.config import MAX_EPISODE_STEPS, DQNConfig, EnvConfig, TrainConfig, to_dict
+from rl_sar.dqn import run_dir as files
 from rl_sar.dqn.agent import DQNAgent
-from rl_sar.dqn.checkpoint import CHECKPOINT_FORMAT, load_checkpoint, rng_state, save_atomic, set_rng_state
+from rl_sar.dqn.checkpoint import (CHECKPOINT_FORMAT, load_checkpoint_or_previous, rng_state, save_atomic,
+                                   save_keeping_previous, set_rng_state)
 from rl_sar.dqn.evaluate import TRAIN_SEED_LIMIT, evaluate_policy, format_row, snapshot_name, test_run
 from rl_sar.dqn.n_step import NStepCollector
 from rl_sar.dqn.replay_buffer import ReplayBuffer
 from rl_sar.dqn.schedules import exponential_epsilon
 from rl_sar.env.vector import make_env, make_vector_env
+from rl_sar.interrupts import Interrupted, StopSignals
+from rl_sar.dqn.run_dir import RESUME_FILE
+from rl_sar.out_dirs import make_dir
 
 logger = logging.getLogger(__name__)
 
-RESUME_FILE = "resume.pt"
+
+def crossed(prev: int, now: int, every: int) -> bool:
+    """True when a multiple of ``every`` lies in (prev, now]: a periodic task is due at this vector step."""
+    return now // every > prev // every
+
+
+def _abortable(method: Callable) -> Callable:
+    """A SIGINT/SIGTERM during ``method`` (an evaluation: redone from the resume checkpoint) stops it at once.
+
+    What the method may have changed before the signal (the best record) is put back, so that the
+    resume checkpoint holds the state from before it, and the evaluation can be run again whole.
+    """
+    @functools.wraps(method)
+    def wrapper(self, *args, **kwargs):
+        stop = getattr(self, "_stop", None)
+        if stop is None:
+            return method(self, *args, **kwargs)
+        saved = (self.best, self.last_eval)
+        try:
+            with stop.abortable():
+                return method(self, *args, **kwargs)
+        except Interrupted as exc:
+            self.best, self.last_eval = saved
+            exc.phase = method.__name__
+            raise
+    return wrapper
 
 
 # --------------------------------------------------------------------------------------------------
@@ -70,21 +103,14 @@ class Trainer:
         self.recent_lengths: collections.deque = collections.deque(maxlen=100)
         self.recent_success: collections.deque = collections.deque(maxlen=100)
         self.last_eval: dict[str, Any] | None = None
+        self._stop: StopSignals | None = None
+        self._saved_step: int | None = None  # step of the newest resume checkpoint on disk
+        self._eval_pending = False  # an interrupted evaluation at self.step, redone on resume
 
     # --- files -----------------------------------------------------------------------------------
 
     def _config_payload(self) -> dict:
-        return {
-            "env": to_dict(self.env_config),
-            "dqn": to_dict(self.dqn_config),
-            "train": to_dict(self.cfg),
-            "rl_sar_version": _version(),
-            "torch_version": torch.__version__,
-            "python": platform.python_version(),
-            "command": " ".join(sys.argv),
-            "step_unit": "transition (as SB3's total_timesteps); target_update_interval counts transitions",
-            "autoreset_mode": "SAME_STEP",
-        }
+        return files.config_payload(self.env_config, self.dqn_config, self.cfg)
 
     def _checkpoint(self, with_buffer: bool) -> dict:
         ck = {
@@ -105,6 +131,57 @@ class Trainer:
         if with_buffer:
             ck["replay_buffer"] = self.buffer.state_dict()
         return ck
+
+    def _save_resume(self, path: Path) -> None:
+        ck = self._checkpoint(with_buffer=True)
+        ck["eval_pending"] = self._eval_pending
+        save_keeping_previous(ck, path)
+        self._saved_step = self.step
+
+    def _start(self, resume: bool, eval_path: Path, resume_path: Path) -> None:
+        """The resume-or-restart decision, then config.json with this command appended to its history.
+
+        A run directory can always be continued: from ``resume.pt``; from ``resume.prev.pt`` when the
+        newest is unreadable; and, when the run stopped before its first resume checkpoint, from
+        step 0 with its own config.json (its evaluations so far are set aside).
+        """
+        make_dir(self.run_dir, "--run-dir")
+        previous_config = files.read_config(self.run_dir) if resume else None
+        if resume:
+            try:
+                ck, source, problem = load_checkpoint_or_previous(resume_path)
+            except FileNotFoundError:
+                ck = None
+            except ValueError as exc:
+                raise ValueError(f"--resume: {exc}. Nothing to resume from: move {resume_path} away and "
+                                 f"pass --resume again to start the run from step 0 with its config.json") from None
+            if ck is None:
+                self._restart_from_zero(eval_path)
+            else:
+                if problem:
+                    logger.warning("%s; resuming from the previous resume checkpoint %s instead", problem, source)
+                if self.cfg.total_steps < int(ck["step"]):
+                    raise ValueError(f"--total-steps {self.cfg.total_steps} is below the {int(ck['step'])} steps "
+                                     f"{self.run_dir} has already done; give at least that, or leave it out")
+                self._restore(ck)
+                self._saved_step = self.step
+                self._eval_pending = bool(ck.get("eval_pending", False))
+                # An evaluation interrupted at this step is redone whole; a line it may have written goes.
+                files.truncate_eval_history(eval_path, self.step - 1 if self._eval_pending else self.step)
+                logger.info("resumed %s at step %d (%d transitions in the replay buffer)",
+                            self.run_dir, self.step, len(self.buffer))
+        else:
+            files.refuse_reuse(self.run_dir, resume_path, eval_path)
+        self.ckpt_dir.mkdir(parents=True, exist_ok=True)
+        files.write_config(self.run_dir, self._config_payload(), previous_config, resume, self.step)
+
+    def _restart_from_zero(self, eval_path: Path) -> None:
+        """--resume of a run that stopped before its first resume checkpoint: step 0, the same config."""
+        due = min(self.cfg.checkpoint_freq, self.cfg.total_steps)
+        stale = files.clear_attempt(self.ckpt_dir, eval_path)
+        logger.warning("%s holds no resume checkpoint (the run stopped before its first one, due at step %d): "
+                       "starting it again from step 0 with its config.json%s", self.run_dir, due,
+                       f"; {len(stale)} checkpoint(s) of the earlier attempt removed" if stale else "")
 
     def _restore(self, ck: dict) -> None:
         self.agent.load_state_dict(ck)
@@ -128,126 +205,160 @@ class Trainer:
         from tqdm import tqdm
 
         cfg, dcfg = self.cfg, self.dqn_config
-        self.ckpt_dir.mkdir(parents=True, exist_ok=True)
         eval_path = self.run_dir / "eval.jsonl"
         resume_path = self.ckpt_dir / RESUME_FILE
-        if resume:
-            if not resume_path.is_file():
-                raise FileNotFoundError(f"--resume: no {resume_path}; nothing to resume in {self.run_dir}")
-            self._restore(load_checkpoint(resume_path))
-            _truncate_eval_history(eval_path, self.step)
-            logger.info("resumed %s at step %d (%d transitions in the replay buffer)",
-                        self.run_dir, self.step, len(self.buffer))
-        else:
-            if resume_path.exists() or eval_path.exists():
-                raise FileExistsError(f"{self.run_dir} already holds a run; pass --resume to continue it "
-                                      f"or choose another --run-dir")
-            self.run_dir.mkdir(parents=True, exist_ok=True)
-        (self.run_dir / "config.json").write_text(json.dumps(self._config_payload(), indent=2))
+        self._start(resume, eval_path, resume_path)
+        resumed = self.step > 0  # a --resume of a run stopped before its first checkpoint starts afresh
 
         writer = SummaryWriter(str(self.run_dir), purge_step=self.step if resume else None)
-        if not resume:
-            writer.add_text("hyperparameters", _markdown_table(self._config_payload()), 0)
+        if not resumed:
+            writer.add_text("hyperparameters", files.markdown_table(self._config_payload()), 0)
 
-        n_envs = cfg.n_envs
         # A resumed run restarts its episodes; the seed depends on the step so arenas differ from the start's.
         # Both stay below TRAIN_SEED_LIMIT, under the validation and test arenas' seeds.
-        env_seed = (cfg.seed * 1000) % (TRAIN_SEED_LIMIT - n_envs) if not resume else int(
-            np.random.SeedSequence([cfg.seed, self.step]).generate_state(1)[0] % (TRAIN_SEED_LIMIT - n_envs))
-        obs, _ = self.vec.reset(seed=env_seed)
-        n_step = NStepCollector(dcfg.n_step, dcfg.gamma, n_envs)
-        overlap = cfg.vector_mode in ("async", "worker")
-
-        def learn(before: int, after: int) -> None:
-            """The gradient steps due between transition counts ``before`` and ``after``."""
-            if after < dcfg.learning_starts:
-                return
-            n_rounds = after // dcfg.train_freq - before // dcfg.train_freq
-            for _ in range(n_rounds * dcfg.gradient_steps):
-                stats = self.agent.update(self.buffer.sample(dcfg.batch_size))
-                losses.append(stats["loss"])
-                q_means.append(stats["q_mean"])
-        ep_return = np.zeros(n_envs)
-        ep_len = np.zeros(n_envs, dtype=np.int64)
-        losses, q_means = [], []
-        t_start, step_start = time.perf_counter(), self.step
+        limit = TRAIN_SEED_LIMIT - cfg.n_envs
+        env_seed = (cfg.seed * 1000) % limit if not resumed else int(
+            np.random.SeedSequence([cfg.seed, self.step]).generate_state(1)[0] % limit)
+        self._obs, _ = self.vec.reset(seed=env_seed)
+        self._n_step = NStepCollector(dcfg.n_step, dcfg.gamma, cfg.n_envs)
+        self._ep_return, self._ep_len = np.zeros(cfg.n_envs), np.zeros(cfg.n_envs, dtype=np.int64)
+        self._losses, self._q_means = [], []
+        self._t_start, self._step_start = time.perf_counter(), self.step
         bar = tqdm(total=cfg.total_steps, initial=self.step, unit="step", disable=not cfg.progress_bar,
                    dynamic_ncols=True, mininterval=0.5)
+        # SIGINT/SIGTERM: the current vector step finishes, then a resume checkpoint at that step
+        # (see rl_sar.interrupts); an evaluation or the test set stops at once and is redone on resume.
+        stop = self._stop = StopSignals(deferred=True).install()
+        interrupted: dict[str, Any] | None = None
+        train_wall_s, test_rows = 0.0, []
         try:
-            while self.step < cfg.total_steps:
-                epsilon = exponential_epsilon(self.step, dcfg.eps_start, dcfg.eps_min, dcfg.eps_decay)
-                actions = self.agent.act(obs, epsilon)
-                prev = self.step
-                # The gradient steps due at this vector step learn from the buffer as it was before the
-                # step (a delay of n_envs transitions out of buffer_size). Taking them while the envs step
-                # makes no difference to what is learned, so every vector mode fills the same buffer with
-                # the same transitions; with "worker" the envs step on the other core meanwhile.
-                if overlap:
-                    self.vec.step_async(actions)
-                    learn(prev, prev + n_envs)
-                    next_obs, rewards, terminated, truncated, infos = self.vec.step_wait()
-                else:
-                    learn(prev, prev + n_envs)
-                    next_obs, rewards, terminated, truncated, infos = self.vec.step(actions)
-                done = np.logical_or(terminated, truncated)
-                # SAME_STEP autoreset: where an episode ended, next_obs is already the reset observation;
-                # the transition's real s' is final_obs. terminated (not truncated) stops bootstrapping.
-                real_next = next_obs
-                if done.any():
-                    real_next = next_obs.copy()
-                    for i in np.flatnonzero(done):
-                        real_next[i] = infos["final_obs"][i]
-                for transitions in n_step.push(obs, actions, rewards, real_next, terminated, done):
-                    self.buffer.add(*transitions)
-                obs = next_obs
-                ep_return += rewards
-                ep_len += 1
-                if done.any():
-                    final_info = infos["final_info"]
-                    for i in np.flatnonzero(done):
-                        self.recent_returns.append(float(ep_return[i]))
-                        self.recent_lengths.append(int(ep_len[i]))
-                        self.recent_success.append(final_info["termination_reason"][i] == "success")
-                        self.episodes += 1
-                    ep_return[done] = 0.0
-                    ep_len[done] = 0
-
-                self.step = prev + n_envs
-                if self.step // dcfg.target_update_interval > prev // dcfg.target_update_interval:
-                    self.agent.sync_target()
-                bar.update(n_envs)
-
-                if self.step // cfg.log_freq > prev // cfg.log_freq:
-                    fps = (self.step - step_start) / max(1e-9, time.perf_counter() - t_start)
-                    writer.add_scalar("train/epsilon", epsilon, self.step)
-                    writer.add_scalar("time/fps", fps, self.step)
-                    if losses:
-                        writer.add_scalar("train/loss", float(np.mean(losses)), self.step)
-                        writer.add_scalar("train/q_mean", float(np.mean(q_means)), self.step)
-                        losses.clear()
-                        q_means.clear()
-                    if self.recent_returns:
-                        writer.add_scalar("rollout/ep_rew_mean", float(np.mean(self.recent_returns)), self.step)
-                        writer.add_scalar("rollout/ep_len_mean", float(np.mean(self.recent_lengths)), self.step)
-                        writer.add_scalar("rollout/success_rate", float(np.mean(self.recent_success)), self.step)
-                    bar.set_postfix(sps=f"{fps:.0f}", eps=f"{epsilon:.3f}",
-                                    eval_success="-" if self.last_eval is None
-                                    else f"{self.last_eval['success_rate']:.2f}", refresh=False)
-
+            if self._eval_pending:
+                self._evaluate(writer, eval_path, self._epsilon(), 0.0)
+                self._eval_pending = False
+            while self.step < cfg.total_steps and not stop.requested:
+                prev, epsilon = self.step, self._epsilon()
+                self._training_step(epsilon)  # act, learn, step the envs, store: paper Fig. 3's inner loop
+                if crossed(prev, self.step, dcfg.target_update_interval):
+                    self.agent.sync_target()  # theta^- <- theta (paper 4.3)
+                bar.update(self.step - prev)
+                if crossed(prev, self.step, cfg.log_freq):
+                    self._log(writer, bar, epsilon)
                 final = self.step >= cfg.total_steps
-                if self.step // cfg.eval_freq > prev // cfg.eval_freq or final:
-                    self._evaluate(writer, eval_path, epsilon, time.perf_counter() - t_start)
-                if self.step // cfg.checkpoint_freq > prev // cfg.checkpoint_freq or final:
-                    save_atomic(self._checkpoint(with_buffer=True), resume_path)
+                if crossed(prev, self.step, cfg.eval_freq) or final:
+                    self._evaluate(writer, eval_path, epsilon, time.perf_counter() - self._t_start)
+                if crossed(prev, self.step, cfg.checkpoint_freq) or final:
+                    self._save_resume(resume_path)
+            if stop.requested:
+                clean = Interrupted(stop.signum)
+                clean.between_steps = True
+                raise clean
             save_atomic(self._checkpoint(with_buffer=False), self.ckpt_dir / "final.pt")
-            train_wall_s = time.perf_counter() - t_start
+            train_wall_s = time.perf_counter() - self._t_start
             test_rows = self._test(writer)
+        except Interrupted as exc:
+            train_wall_s = train_wall_s or time.perf_counter() - self._t_start
+            interrupted = self._interrupted(exc, resume_path)
         finally:
+            stop.restore()
+            self._stop = None
             bar.close()
             writer.close()
         return {"step": self.step, "best": self.best, "last_eval": self.last_eval, "test": test_rows,
-                "wall_time_s": train_wall_s, "test_wall_s": time.perf_counter() - t_start - train_wall_s}
+                "wall_time_s": train_wall_s, "test_wall_s": time.perf_counter() - self._t_start - train_wall_s,
+                "interrupted": interrupted}
 
+    def _epsilon(self) -> float:
+        d = self.dqn_config
+        return exponential_epsilon(self.step, d.eps_start, d.eps_min, d.eps_decay)
+
+    def _training_step(self, epsilon: float) -> None:
+        """One vector step: n_envs transitions into the buffer, and the gradient steps due meanwhile."""
+        obs, n = self._obs, self.cfg.n_envs
+        actions = self.agent.act(obs, epsilon)  # epsilon-greedy (paper 4.4)
+        # The gradient steps due at this vector step learn from the buffer as it was before the step
+        # (a delay of n_envs transitions out of buffer_size). Taking them while the envs step changes
+        # nothing in what is learned, so every vector mode fills the same buffer with the same
+        # transitions (a test checks it); with "worker" the envs step on the other core meanwhile.
+        if self.cfg.vector_mode in ("async", "worker"):
+            self.vec.step_async(actions)
+            self._learn(self.step, self.step + n)
+            next_obs, rewards, terminated, truncated, infos = self.vec.step_wait()
+        else:
+            self._learn(self.step, self.step + n)
+            next_obs, rewards, terminated, truncated, infos = self.vec.step(actions)
+        done = np.logical_or(terminated, truncated)
+        # SAME_STEP autoreset: where an episode ended, next_obs is already the reset observation; the
+        # transition's real s' is final_obs. terminated (not truncated) stops the bootstrap.
+        real_next = next_obs
+        if done.any():
+            real_next = next_obs.copy()
+            for i in np.flatnonzero(done):
+                real_next[i] = infos["final_obs"][i]
+        for transitions in self._n_step.push(obs, actions, rewards, real_next, terminated, done):
+            self.buffer.add(*transitions)  # (s, a, r, s', terminated[, n]) (paper 4.5)
+        self._obs = next_obs
+        self._ep_return += rewards
+        self._ep_len += 1
+        for i in np.flatnonzero(done):  # outcomes counted once, on each episode's last step
+            self.recent_returns.append(float(self._ep_return[i]))
+            self.recent_lengths.append(int(self._ep_len[i]))
+            self.recent_success.append(infos["final_info"]["termination_reason"][i] == "success")
+            self.episodes += 1
+        self._ep_return[done] = 0.0
+        self._ep_len[done] = 0
+        self.step += n
+
+    def _learn(self, before: int, after: int) -> None:
+        """The gradient steps due between transition counts ``before`` and ``after`` (paper 4.2-4.3)."""
+        d = self.dqn_config
+        if after < d.learning_starts:
+            return
+        for _ in range((after // d.train_freq - before // d.train_freq) * d.gradient_steps):
+            stats = self.agent.update(self.buffer.sample(d.batch_size))
+            self._losses.append(stats["loss"])
+            self._q_means.append(stats["q_mean"])
+
+    def _log(self, writer, bar, epsilon: float) -> None:
+        fps = (self.step - self._step_start) / max(1e-9, time.perf_counter() - self._t_start)
+        writer.add_scalar("train/epsilon", epsilon, self.step)
+        writer.add_scalar("time/fps", fps, self.step)
+        if self._losses:
+            writer.add_scalar("train/loss", float(np.mean(self._losses)), self.step)
+            writer.add_scalar("train/q_mean", float(np.mean(self._q_means)), self.step)
+            self._losses.clear()
+            self._q_means.clear()
+        if self.recent_returns:
+            writer.add_scalar("rollout/ep_rew_mean", float(np.mean(self.recent_returns)), self.step)
+            writer.add_scalar("rollout/ep_len_mean", float(np.mean(self.recent_lengths)), self.step)
+            writer.add_scalar("rollout/success_rate", float(np.mean(self.recent_success)), self.step)
+        bar.set_postfix(sps=f"{fps:.0f}", eps=f"{epsilon:.3f}", eval_success="-" if self.last_eval is None
+                        else f"{self.last_eval['success_rate']:.2f}", refresh=False)
+
+    def _interrupted(self, exc: Interrupted, resume_path: Path) -> dict[str, Any]:
+        """Keep what a stop by signal allows, and say what was kept."""
+        phase = getattr(exc, "phase", None)
+        status = {"signal": exc.args[0], "signum": exc.signum, "step": self.step}
+        if phase == "_test":
+            status["kept"] = ("training had finished (final.pt); the test-set evaluation stopped and runs "
+                              "again on resume")
+        elif phase == "_evaluate" or getattr(exc, "between_steps", False):
+            # Between vector steps, or inside an evaluation (redone on resume): the state is consistent.
+            self._eval_pending = phase == "_evaluate"
+            if self._saved_step != self.step or self._eval_pending:
+                with StopSignals(deferred=True):  # a further Ctrl-C must not cut this save short
+                    self._save_resume(resume_path)
+            status["kept"] = f"saved a resume checkpoint at step {self.step} ({resume_path})"
+            if self._eval_pending:
+                status["kept"] += f"; the evaluation at step {self.step} is redone on resume"
+        elif self._saved_step is not None:
+            status["kept"] = (f"stopped at once on a second signal; the resume checkpoint of step "
+                              f"{self._saved_step} is kept ({resume_path})")
+        else:
+            status["kept"] = ("stopped at once on a second signal, before the first resume checkpoint; "
+                              "--resume starts the run again from step 0")
+        return status
+
+    @_abortable
     def _test(self, writer) -> list[dict]:
         """best.pt and final.pt on the test set (held-out arenas); rows appended to test.jsonl."""
         if not self.cfg.test_episodes:
@@ -260,6 +371,7 @@ class Trainer:
             logger.info("test set: %s", format_row(row))
         return rows
 
+    @_abortable
     def _evaluate(self, writer, eval_path: Path, epsilon: float, wall_s: float) -> None:
         cfg = self.cfg
         metrics = evaluate_policy(self.agent.greedy, self.env_config, cfg.eval_episodes, cfg.eval_arenas,
@@ -293,35 +405,3 @@ class Trainer:
         self.vec.close()
         for env in self.eval_envs:
             env.close()
-
-
-def _truncate_eval_history(path: Path, step: int) -> None:
-    """Keep the evaluations up to the resume point; later ones are redone from the restored state."""
-    if not path.exists():
-        return
-    kept = [line for line in path.read_text().splitlines() if line.strip() and json.loads(line)["step"] <= step]
-    tmp = path.with_suffix(".jsonl.tmp")
-    tmp.write_text("".join(line + "\n" for line in kept))
-    os.replace(tmp, path)
-
-
-def _markdown_table(payload: dict) -> str:
-    rows = ["| parameter | value |", "|---|---|"]
-    for section in ("env", "dqn", "train"):
-        for k, v in payload[section].items():
-            rows.append(f"| {section}.{k} | {v} |")
-    return "\n".join(rows)
-
-
-def _version() -> str:
-    from rl_sar import __version__
-    return __version__
-
-
-def load_run_configs(run_dir: str | os.PathLike) -> tuple[EnvConfig, DQNConfig, TrainConfig]:
-    """The configs a run was started with, from its config.json."""
-    path = Path(run_dir) / "config.json"
-    if not path.is_file():
-        raise FileNotFoundError(f"no config.json in {run_dir}: is it a run directory?")
-    data = json.loads(path.read_text())
-    return from_dict(EnvConfig, data["env"]), from_dict(DQNConfig, data["dqn"]), from_dict(TrainConfig, data["train"])
