@@ -1,0 +1,5 @@
+import sys
+
+from rl_sar.sweep.cli import main
+
+sys.exit(main())

@@ -1,0 +1,324 @@
+"""What a sweep runs: seeds x a grid of option overrides, as ordinary train.py / eval.py command lines.
+
+Nothing here needs Ray: the plan is built and every trial's command line is parsed (by the very
+parsers of train.py and eval.py) before Ray starts, so a bad key or value costs nothing.
+
+A sweep's folder ``ROOT/NAME/`` holds ``sweep.json`` (the trials: name, config label, seed, options)
+and one ordinary run or ``--out`` directory per trial.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import itertools
+import json
+import os
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Sequence
+
+MANIFEST = "sweep.json"
+BASE_CONFIG = "base"
+# Options a sweep sets itself, per trial: a user may not override them.
+TRAIN_RESERVED = {"seed", "run_dir", "progress_bar"}
+EVAL_RESERVED = {"seed"}
+# train.py --resume takes these from the command line; the rest come from the run's config.json.
+RESUME_OPTIONS = {"total_steps", "device"}
+_SAFE = re.compile(r"[^A-Za-z0-9._=+-]+")
+
+
+class SweepError(ValueError):
+    """Bad sweep input: the command prints it as one line and exits with status 2."""
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One cell of a sweep: a command line of train.py (or eval.py) and the directory it writes."""
+
+    name: str
+    """Folder name under ROOT/NAME."""
+    config: str
+    """Label of the configuration (the grid values), shared by its seeds."""
+    seed: int
+    """The trial's seed."""
+    options: tuple[tuple[str, str], ...]
+    """(field, value) pairs of the configuration, in command-line order (not the seed, not the directory)."""
+    path: str
+    """Absolute path of the trial's directory."""
+
+    def to_dict(self) -> dict:
+        return {"name": self.name, "config": self.config, "seed": self.seed,
+                "options": [list(kv) for kv in self.options]}
+
+
+# --------------------------------------------------------------------------------------------------
+# Option keys: a flag (total-steps, --total-steps) or a field (total_steps) of the config dataclasses
+# --------------------------------------------------------------------------------------------------
+
+def dataclass_options(parser: argparse.ArgumentParser, reserved: Iterable[str] = ()) -> dict[str, str]:
+    """Field name -> flag of every option the config dataclasses give ``parser``, less ``reserved``."""
+    reserved = set(reserved)
+    fields = {}
+    for action in parser._actions:  # argparse keeps no public list of its options
+        if "." in action.dest and action.option_strings:
+            field = action.dest.split(".", 1)[1]
+            if field not in reserved:
+                fields[field] = action.option_strings[0]
+    return fields
+
+
+def field_of(key: str, fields: dict[str, str], what: str) -> str:
+    """The field a user's key names, in flag or field spelling; SweepError naming the key otherwise."""
+    field = key.strip().lstrip("-").replace("-", "_")
+    if field not in fields:
+        raise SweepError(f"{what}: unknown option {key!r} (not a field of the command's configs; "
+                         f"see its --help)")
+    return field
+
+
+def parse_assignments(items: Sequence[str], fields: dict[str, str], what: str,
+                      multi: bool) -> dict[str, list[str]]:
+    """``KEY=V1,V2`` (multi) or ``KEY=V`` items -> {field: values}, in the order given."""
+    out: dict[str, list[str]] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise SweepError(f"{what}: expected KEY=VALUE, got {item!r}")
+        field = field_of(key, fields, what)
+        if field in out:
+            raise SweepError(f"{what}: {key!r} is given twice")
+        values = [v.strip() for v in text.split(",")] if multi else [text.strip()]
+        if not values or any(not v for v in values):
+            raise SweepError(f"{what}: {item!r} has an empty value" + (" (the grid needs at least one)"
+                                                                        if multi else ""))
+        if multi and len(set(values)) != len(values):
+            raise SweepError(f"{what}: {item!r} repeats a value")
+        out[field] = values
+    return out
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``0,1,2`` or ``0-4`` (inclusive) or a mix -> distinct seeds, in order."""
+    seeds: list[int] = []
+    try:
+        for part in (p.strip() for p in text.split(",")):
+            if re.fullmatch(r"\d+-\d+", part):
+                lo, hi = (int(v) for v in part.split("-"))
+                if lo > hi:
+                    raise ValueError(part)
+                seeds.extend(range(lo, hi + 1))
+            else:
+                seeds.append(int(part))
+    except ValueError:
+        raise SweepError(f"--seeds: expected integers like 0,1,2 or 0-4, got {text!r}") from None
+    if len(set(seeds)) != len(seeds):
+        raise SweepError(f"--seeds: {text!r} repeats a seed")
+    return seeds
+
+
+def safe_name(text: str) -> str:
+    """A folder-name form of a label: characters outside [A-Za-z0-9._=+-] become '-'."""
+    return _SAFE.sub("-", text).strip("-") or "x"
+
+
+def _raising(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    def error(message: str):
+        raise SweepError(f"{parser.prog}: {message}")
+    parser.error = error  # type: ignore[method-assign]
+    return parser
+
+
+# --------------------------------------------------------------------------------------------------
+# Training sweeps
+# --------------------------------------------------------------------------------------------------
+
+@functools.lru_cache(maxsize=None)
+def train_fields() -> dict[str, str]:
+    from rl_sar.train_cli import build_parser
+    return dataclass_options(build_parser(), TRAIN_RESERVED)
+
+
+def plan_train(sweep_dir: Path, seeds: Sequence[int], grid: dict[str, list[str]],
+               fixed: dict[str, list[str]]) -> list[Trial]:
+    """seeds x the grid's product; ``fixed`` (--set) goes into every trial."""
+    both = sorted(set(grid) & set(fixed))
+    if both:
+        raise SweepError(f"--grid and --set both give {', '.join(both)}")
+    if not seeds:
+        raise SweepError("--seeds: give at least one seed")
+    trials = []
+    keys = list(grid)
+    for values in itertools.product(*(grid[k] for k in keys)):
+        label = "+".join(f"{k}={safe_name(v)}" for k, v in zip(keys, values)) or BASE_CONFIG
+        options = tuple((k, v[0]) for k, v in fixed.items()) + tuple(zip(keys, values))
+        for seed in seeds:
+            name = f"{label}_seed{seed}"
+            trials.append(Trial(name, label, int(seed), options, str((sweep_dir / name).resolve())))
+    names = [t.name for t in trials]
+    if len(set(names)) != len(names):
+        raise SweepError(f"two grid values give the same folder name: {sorted(n for n in names if names.count(n) > 1)[0]}")
+    return trials
+
+
+def train_argv(trial: Trial, resume: bool) -> list[str]:
+    """The train.py command line of ``trial``: a fresh start, or ``--resume`` of its own directory."""
+    fields = train_fields()
+    if resume:
+        argv = ["--resume"]
+        options = [(k, v) for k, v in trial.options if k in RESUME_OPTIONS]
+    else:
+        argv = ["--seed", str(trial.seed)]
+        options = list(trial.options)
+    argv += ["--run-dir", trial.path, "--progress-bar", "false"]
+    for field, value in options:
+        argv += [fields[field], value]
+    return argv
+
+
+def check_train_trials(trials: Sequence[Trial]) -> None:
+    """Parse every trial's command line with train.py's parser and build its configs: SweepError if any fails."""
+    from rl_sar.cli_args import dataclass_from_args
+    from rl_sar.config import DQNConfig, EnvConfig, TrainConfig
+    from rl_sar.train_cli import build_parser
+
+    parser = _raising(build_parser())
+    for trial in trials:
+        args = parser.parse_args(train_argv(trial, resume=False))
+        try:
+            for cls in (TrainConfig, DQNConfig, EnvConfig):
+                dataclass_from_args(cls, args)
+        except (ValueError, TypeError) as exc:
+            raise SweepError(f"trial {trial.name}: {exc}") from None
+
+
+# --------------------------------------------------------------------------------------------------
+# Evaluation sweeps
+# --------------------------------------------------------------------------------------------------
+
+@functools.lru_cache(maxsize=None)
+def eval_fields() -> dict[str, str]:
+    from rl_sar.eval_cli import build_parser
+    return dataclass_options(build_parser(), EVAL_RESERVED)
+
+
+def parse_checkpoints(text: str) -> dict[str, str]:
+    """``A,B`` or ``LABEL=PATH,...`` -> {label: path}; a run directory stands for its checkpoints/best.pt."""
+    out: dict[str, str] = {}
+    for item in (p.strip() for p in text.split(",")):
+        if not item:
+            raise SweepError(f"--checkpoints: empty entry in {text!r}")
+        label, sep, path = item.partition("=")
+        if not sep:
+            label, path = "", item
+        p = Path(path)
+        if p.is_dir():
+            p = p / "checkpoints" / "best.pt"
+        if not p.is_file():
+            raise SweepError(f"--checkpoints: no checkpoint file at {path!r}")
+        if not label:
+            label = p.stem if p.parent.name != "checkpoints" else f"{p.parent.parent.name}-{p.stem}"
+        label = safe_name(label)
+        if label in out:
+            raise SweepError(f"--checkpoints: two checkpoints are labelled {label!r}; name them as LABEL=PATH")
+        out[label] = str(p.resolve())
+    return out
+
+
+def plan_eval(sweep_dir: Path, checkpoints: dict[str, str], planners: Sequence[str], directions: Sequence[str],
+              seeds: Sequence[int], fixed: dict[str, list[str]], template: str) -> list[Trial]:
+    """checkpoints x planners x directions x seeds, each an eval.py run with one story."""
+    from rl_sar.evaluation import PLANNERS, all_direction_stories
+    from rl_sar.llm.directions import DIRECTIONS
+
+    bad = [p for p in planners if p not in PLANNERS]
+    if bad or not planners:
+        raise SweepError(f"--planners: expected some of {', '.join(PLANNERS)}, got {','.join(planners)!r}")
+    bad = [d for d in directions if d not in DIRECTIONS]
+    if bad or not directions:
+        raise SweepError(f"--directions: expected some of {', '.join(DIRECTIONS)}, got {','.join(directions)!r}")
+    if "{direction}" not in template:
+        raise SweepError(f"--story-template must contain {{direction}}, got {template!r}")
+    if not seeds:
+        raise SweepError("--seeds: give at least one seed")
+    set_options = tuple((k, v[0]) for k, v in fixed.items())
+    stories = dict(zip(DIRECTIONS, all_direction_stories(template)))  # eval.py's own spelling (north-east)
+    trials = []
+    for label, path in checkpoints.items():
+        for planner in planners:
+            config = f"{label}+{planner}"
+            for direction in directions:
+                story = stories[direction]
+                options = (("checkpoint", path), ("planner", planner), ("story", story)) + set_options
+                for seed in seeds:
+                    name = f"{config}+{direction}_seed{seed}"
+                    trials.append(Trial(name, config, int(seed), options, str((sweep_dir / name).resolve())))
+    return trials
+
+
+def eval_argv(trial: Trial) -> list[str]:
+    """The eval.py command line of one evaluation cell."""
+    fields = eval_fields()
+    plain = {"checkpoint": "--checkpoint", "planner": "--planner", "story": "--story"}
+    argv = ["--seed", str(trial.seed), "--out", trial.path, "--no-progress"]
+    for field, value in trial.options:
+        argv += [plain.get(field) or fields[field], value]
+    return argv
+
+
+def check_eval_trials(trials: Sequence[Trial]) -> None:
+    """Parse every cell's command line with eval.py's parser and build its configs."""
+    from rl_sar.cli_args import dataclass_from_args
+    from rl_sar.eval_cli import build_parser
+    from rl_sar.evaluation import EvalConfig
+    from rl_sar.llm.config import LLMConfig, PlannerConfig
+    from rl_sar.mission import MissionConfig
+
+    parser = _raising(build_parser())
+    for trial in trials:
+        args = parser.parse_args(eval_argv(trial))
+        try:
+            for cls in (EvalConfig, MissionConfig, LLMConfig, PlannerConfig):
+                dataclass_from_args(cls, args)
+        except (ValueError, TypeError, KeyError) as exc:
+            raise SweepError(f"cell {trial.name}: {exc}") from None
+
+
+# --------------------------------------------------------------------------------------------------
+# The manifest
+# --------------------------------------------------------------------------------------------------
+
+def read_manifest(sweep_dir: Path) -> dict:
+    path = Path(sweep_dir) / MANIFEST
+    if not path.is_file():
+        return {}
+    return json.loads(path.read_text())
+
+
+def merge_manifest(sweep_dir: Path, kind: str, trials: Sequence[Trial]) -> dict:
+    """The sweep.json content with ``trials`` added to those of earlier commands.
+
+    A trial of the same name with other options is refused: its directory holds another run.
+    """
+    sweep_dir = Path(sweep_dir)
+    old = read_manifest(sweep_dir)
+    if old and old.get("kind") != kind:
+        raise SweepError(f"{sweep_dir} holds a {old.get('kind')} sweep, not a {kind} sweep; choose another NAME")
+    known = dict(old.get("trials", {}))
+    for trial in trials:
+        entry = trial.to_dict()
+        if trial.name in known and known[trial.name] != entry:
+            raise SweepError(f"{sweep_dir} already has trial {trial.name} with other options "
+                             f"({known[trial.name]['options']}); choose another NAME")
+        known[trial.name] = entry
+    return {"kind": kind, "trials": known}
+
+
+def write_manifest(sweep_dir: Path, manifest: dict) -> None:
+    """Write ROOT/NAME/sweep.json atomically."""
+    sweep_dir = Path(sweep_dir)
+    sweep_dir.mkdir(parents=True, exist_ok=True)
+    tmp = sweep_dir / (MANIFEST + ".tmp")
+    tmp.write_text(json.dumps(manifest, indent=2))
+    os.replace(tmp, sweep_dir / MANIFEST)

@@ -1,0 +1,221 @@
+"""One trial, as Ray runs it: an ordinary ``train.py`` (or ``eval.py``) process in the trial's directory.
+
+Each trial is a child process of the Ray worker, its output appended to ``train.log`` (``eval.log``)
+in the trial's directory. From the files alone a trial is (``trial_state``):
+
+- ``done``: ``checkpoints/final.pt`` exists and every policy snapshot has its test-set row;
+- ``untested``: trained, some snapshot not yet tested: only the snapshot test runs;
+- ``resume``: ``checkpoints/resume.pt`` exists: ``train.py --resume --run-dir DIR``;
+- ``fresh``: anything else: started from step 0 (a directory that never reached a resume
+  checkpoint is emptied first, since train.py refuses to start over a run's files).
+
+So a retried trial, a re-run command and a run stopped by Ctrl-C all continue from the trial's own
+``resume.pt``. This module does not import Ray: the scheduler wraps its functions in Ray tasks.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.util
+import json
+import logging
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+logger = logging.getLogger(__name__)
+
+DONE, UNTESTED, RESUME, FRESH = "done", "untested", "resume", "fresh"
+TRAIN_LOG, EVAL_LOG = "train.log", "eval.log"
+TEST_FILE = "test.jsonl"
+SNAPSHOT_GLOB = "step_*.pt"
+# train.py exits 130 after SIGINT/SIGTERM with a resume checkpoint written; a Python child that had no
+# handler dies of the signal itself (a negative return code).
+INTERRUPTED = {130, -signal.SIGINT, -signal.SIGTERM}
+_PR_SET_PDEATHSIG = 1
+
+
+class TrialProcessDied(RuntimeError):
+    """The trial's process was killed by a signal nobody in the sweep sent: Ray runs the trial again."""
+
+
+# --------------------------------------------------------------------------------------------------
+# A trial's state, from its files
+# --------------------------------------------------------------------------------------------------
+
+def tested_checkpoints(run_dir: Path) -> set[str]:
+    """The ``checkpoint`` names that have a row in the run's test.jsonl."""
+    path = Path(run_dir) / TEST_FILE
+    if not path.is_file():
+        return set()
+    names = set()
+    for line in path.read_text().splitlines():
+        if line.strip():
+            try:
+                names.add(json.loads(line)["checkpoint"])
+            except (ValueError, KeyError):
+                continue  # a row cut short by a kill: that snapshot is tested again
+    return names
+
+
+def untested_snapshots(run_dir: Path) -> list[str]:
+    tested = tested_checkpoints(run_dir)
+    return sorted(p.stem for p in (Path(run_dir) / "checkpoints").glob(SNAPSHOT_GLOB) if p.stem not in tested)
+
+
+def trial_state(run_dir: str | os.PathLike) -> str:
+    ckpt = Path(run_dir) / "checkpoints"
+    if (ckpt / "final.pt").is_file():
+        return UNTESTED if untested_snapshots(Path(run_dir)) else DONE
+    if (ckpt / "resume.pt").is_file():
+        return RESUME
+    return FRESH
+
+
+def eval_done(out_dir: str | os.PathLike) -> bool:
+    """eval.py writes metrics.json last: an evaluation cell without it runs again from its first episode."""
+    return (Path(out_dir) / "metrics.json").is_file()
+
+
+# --------------------------------------------------------------------------------------------------
+# Child processes
+# --------------------------------------------------------------------------------------------------
+
+_LIBC = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None
+
+
+def _die_with_parent(parent_pid: int):
+    """A preexec_fn: the child gets SIGTERM when the Ray worker dies (Linux), so no trial outlives it."""
+    def preexec() -> None:
+        if _LIBC is not None:
+            _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+            if os.getppid() != parent_pid:  # the worker died before prctl took effect
+                os._exit(1)
+    return preexec
+
+
+def _child_env() -> dict:
+    """The worker's environment, with this rl_sar first on the path: the child runs the same code."""
+    env = dict(os.environ)
+    package_parent = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (package_parent, env.get("PYTHONPATH", "")) if p)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def run_child(args: list[str], log_path: Path, stop_timeout_s: float) -> int:
+    """Run ``python ARGS``, appending its output to ``log_path``; its return code.
+
+    If this process is interrupted (Ray cancels the task with a KeyboardInterrupt), the child gets
+    SIGTERM and ``stop_timeout_s`` to write its resume checkpoint, then SIGKILL.
+    """
+    log_path.parent.mkdir(parents=True, exist_ok=True)
+    with open(log_path, "a") as log:
+        log.write(f"== {time.strftime('%Y-%m-%d %H:%M:%S')} pid {os.getpid()} on {os.uname().nodename}: "
+                  f"python {' '.join(args)}\n")
+        log.flush()
+        proc = subprocess.Popen([sys.executable, *args], stdout=log, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, env=_child_env(), preexec_fn=_die_with_parent(os.getpid()))
+        try:
+            return proc.wait()
+        except BaseException:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(timeout=stop_timeout_s)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+            raise
+
+
+def _check_rc(rc: int, what: str, log_path: Path) -> str:
+    """'ok', 'interrupted' or 'failed'; raises TrialProcessDied for a kill that Ray should retry."""
+    if rc == 0:
+        return "ok"
+    if rc in INTERRUPTED:
+        return "interrupted"
+    if rc < 0:
+        raise TrialProcessDied(f"{what} was killed by signal {-rc} (see {log_path})")
+    return "failed"
+
+
+def _log_tail(path: Path, lines: int = 5) -> str:
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
+    except OSError:
+        return ""
+
+
+# --------------------------------------------------------------------------------------------------
+# The test set
+# --------------------------------------------------------------------------------------------------
+
+TEST_MODULE = "rl_sar.dqn.evaluate"
+
+
+def snapshot_test_args(run_dir: Path) -> list[str] | None:
+    """The command that appends a test-set row for every policy snapshot of ``run_dir`` not yet tested.
+
+    None while the installed rl_sar has no test-set module (the trial then ends without test rows).
+    """
+    if importlib.util.find_spec(TEST_MODULE) is None:
+        return None
+    return ["-m", TEST_MODULE, str(run_dir), "--snapshots"]
+
+
+# --------------------------------------------------------------------------------------------------
+# Trials
+# --------------------------------------------------------------------------------------------------
+
+def run_train_trial(trial: dict, stop_timeout_s: float = 60.0) -> dict:
+    """Train (or resume, or only test) one trial; a summary dict with its ``status``.
+
+    ``trial``: ``name``, ``path``, ``argv`` (a fresh start's train.py arguments) and ``resume_argv``.
+    """
+    run_dir = Path(trial["path"])
+    log_path = run_dir / TRAIN_LOG
+    t0 = time.perf_counter()
+    state = trial_state(run_dir)
+    result = {"name": trial["name"], "path": str(run_dir), "started_as": state}
+    if state == DONE:
+        return {**result, "status": "done", "wall_s": 0.0}
+    if state in (RESUME, FRESH):
+        if state == FRESH and run_dir.exists() and any(p.name != TRAIN_LOG for p in run_dir.iterdir()):
+            logger.warning("%s stopped before its first resume checkpoint: starting it again from step 0",
+                           run_dir)
+            for p in run_dir.iterdir():
+                if p.name != TRAIN_LOG:
+                    shutil.rmtree(p) if p.is_dir() else p.unlink()
+        argv = trial["resume_argv"] if state == RESUME else trial["argv"]
+        rc = run_child(["-m", "rl_sar.train_cli", *argv], log_path, stop_timeout_s)
+        outcome = _check_rc(rc, f"train.py of {trial['name']}", log_path)
+        if outcome != "ok":
+            return {**result, "status": outcome, "rc": rc, "log_tail": _log_tail(log_path),
+                    "wall_s": time.perf_counter() - t0}
+    args = snapshot_test_args(run_dir)
+    if args is not None:
+        rc = run_child(args, log_path, stop_timeout_s)
+        outcome = _check_rc(rc, f"the snapshot test of {trial['name']}", log_path)
+        if outcome != "ok":
+            return {**result, "status": outcome, "rc": rc, "log_tail": _log_tail(log_path),
+                    "wall_s": time.perf_counter() - t0}
+    return {**result, "status": "done", "wall_s": time.perf_counter() - t0}
+
+
+def run_eval_cell(trial: dict, stop_timeout_s: float = 60.0) -> dict:
+    """Run one eval.py cell into its ``--out`` directory, unless its metrics.json is there."""
+    out_dir = Path(trial["path"])
+    log_path = out_dir / EVAL_LOG
+    t0 = time.perf_counter()
+    result = {"name": trial["name"], "path": str(out_dir)}
+    if eval_done(out_dir):
+        return {**result, "status": "done", "started_as": DONE, "wall_s": 0.0}
+    rc = run_child(["-m", "rl_sar.eval_cli", *trial["argv"]], log_path, stop_timeout_s)
+    outcome = _check_rc(rc, f"eval.py of {trial['name']}", log_path)
+    status = "done" if outcome == "ok" else outcome
+    return {**result, "status": status, "started_as": FRESH, "rc": rc, "log_tail": _log_tail(log_path),
+            "wall_s": time.perf_counter() - t0}
