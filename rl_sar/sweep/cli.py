@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
 from pathlib import Path
 
@@ -69,6 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def _check_name(name: str) -> str:
     if not name or name in (".", "..") or "/" in name or "\\" in name:
         raise SweepError(f"NAME must be one folder name, got {name!r}")
@@ -113,6 +118,7 @@ def _run(kind: str, cfg: SweepConfig, sweep_dir: Path, trials: list, specs: list
     from rl_sar.sweep.scheduler import ray_session
 
     fn = runner.run_train_trial if kind == "train" else runner.run_eval_cell
+    signal.signal(signal.SIGTERM, _interrupt)  # `kill PID` stops the sweep as Ctrl-C does
     try:
         with ray_session(cfg) as ray:
             results = run_tasks(ray, fn, todo, cfg, _progress)

@@ -37,6 +37,7 @@ SNAPSHOT_GLOB = "step_*.pt"
 # handler dies of the signal itself (a negative return code).
 INTERRUPTED = {130, -signal.SIGINT, -signal.SIGTERM}
 _PR_SET_PDEATHSIG = 1
+POLL_S = 0.2
 
 
 class TrialProcessDied(RuntimeError):
@@ -91,6 +92,9 @@ _LIBC = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") el
 def _die_with_parent(parent_pid: int):
     """A preexec_fn: the child gets SIGTERM when the Ray worker dies (Linux), so no trial outlives it."""
     def preexec() -> None:
+        # Ray workers ignore SIGINT, and an ignored signal stays ignored across exec: give train.py
+        # its Ctrl-C back.
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
         if _LIBC is not None:
             _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
             if os.getppid() != parent_pid:  # the worker died before prctl took effect
@@ -121,7 +125,13 @@ def run_child(args: list[str], log_path: Path, stop_timeout_s: float) -> int:
         proc = subprocess.Popen([sys.executable, *args], stdout=log, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, env=_child_env(), preexec_fn=_die_with_parent(os.getpid()))
         try:
-            return proc.wait()
+            while True:
+                try:
+                    # Short waits: Ray's cancel raises KeyboardInterrupt between bytecodes, not inside a
+                    # blocking waitpid.
+                    return proc.wait(timeout=POLL_S)
+                except subprocess.TimeoutExpired:
+                    continue
         except BaseException:
             proc.send_signal(signal.SIGTERM)
             try:
