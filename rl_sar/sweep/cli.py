@@ -111,7 +111,8 @@ def _run(kind: str, cfg: SweepConfig, sweep_dir: Path, trials: list, specs: list
         for s in specs:
             print(f"  python -m {module} {' '.join(s['argv'])}")
         return 0
-    plan.write_manifest(sweep_dir, manifest)
+    if manifest != plan.read_manifest(sweep_dir):
+        plan.write_manifest(sweep_dir, manifest)
     if not todo:
         print("nothing to do: every trial is finished", flush=True)
         return 0

@@ -1,0 +1,379 @@
+"""``python -m rl_sar.sweep``: the plan, bad input, the report on hand-made histories, and real sweeps on a local Ray.
+
+The Ray tests run the command as a subprocess (a 2-CPU local Ray, a few thousand steps per trial in
+an empty arena) and check, through an environment variable that every process of the sweep
+inherits, that no Ray worker, raylet or train.py process outlives the command.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rl_sar.sweep import plan
+from rl_sar.sweep.cli import main
+from rl_sar.sweep.config import ReportConfig
+from rl_sar.sweep.report import aggregate_training, training_histories, write_report
+from rl_sar.sweep.runner import DONE, FRESH, RESUME, UNTESTED, trial_state
+
+ROOT = Path(__file__).resolve().parents[1]
+try:
+    import ray  # noqa: F401
+    HAVE_RAY = True
+except ImportError:
+    HAVE_RAY = False
+needs_ray = pytest.mark.skipif(not HAVE_RAY, reason='needs Ray: pip install -e ".[sweep]"')
+
+TINY = ["--set", "eval-freq=2000", "--set", "eval-episodes=2", "--set", "eval-arenas=1",
+        "--set", "learning-starts=500", "--set", "buffer-size=5000", "--set", "checkpoint-freq=1000",
+        "--set", "obstacle-density=0", "--set", "n-envs=2"]
+
+
+# --------------------------------------------------------------------------------------------------
+# The plan and bad input (no Ray started)
+# --------------------------------------------------------------------------------------------------
+
+def test_grid_keys_take_flag_or_field_spelling_and_give_train_py_command_lines(tmp_path):
+    fields = plan.train_fields()
+    grid = plan.parse_assignments(["learning-rate=1e-4,2e-4", "--double_dqn=true,false"], fields, "--grid", True)
+    fixed = plan.parse_assignments(["total_steps=3000", "hidden-sizes=32,32"], fields, "--set", False)
+    assert grid == {"learning_rate": ["1e-4", "2e-4"], "double_dqn": ["true", "false"]}
+    trials = plan.plan_train(tmp_path / "s", [0, 1], grid, fixed)
+    assert len(trials) == 8 and len({t.name for t in trials}) == 8
+    first = trials[0]
+    assert (first.name, first.config, first.seed) == ("learning_rate=1e-4+double_dqn=true_seed0",
+                                                      "learning_rate=1e-4+double_dqn=true", 0)
+    plan.check_train_trials(trials)
+    argv = plan.train_argv(first, resume=False)
+    assert argv[:6] == ["--seed", "0", "--run-dir", first.path, "--progress-bar", "false"]
+    assert argv[6:] == ["--total-steps", "3000", "--hidden-sizes", "32,32", "--learning-rate", "1e-4",
+                        "--double-dqn", "true"]
+    # --resume takes the run's own config.json; only the options train.py --resume honours are passed.
+    assert plan.train_argv(first, resume=True) == ["--resume", "--run-dir", first.path, "--progress-bar", "false",
+                                                   "--total-steps", "3000"]
+
+
+def test_trial_state_follows_the_run_directory_files(tmp_path):
+    run = tmp_path / "run"
+    assert trial_state(run) == FRESH
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "checkpoints" / "resume.pt").write_bytes(b"x")
+    assert trial_state(run) == RESUME
+    (run / "checkpoints" / "final.pt").write_bytes(b"x")
+    assert trial_state(run) == DONE
+    (run / "checkpoints" / "step_00002000.pt").write_bytes(b"x")
+    assert trial_state(run) == UNTESTED  # a snapshot without its test-set row
+    (run / "test.jsonl").write_text(json.dumps({"checkpoint": "step_00002000", "step": 2000}) + "\n")
+    assert trial_state(run) == DONE
+
+
+def _one_error_line(capsys) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    return err[0]
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--grid", "lr=1e-4,2e-4"], "unknown option 'lr'"),
+    (["--grid", "total-steps="], "'total-steps=' has an empty value"),
+    (["--grid", "learning-rate=1e-4,,2e-4"], "empty value"),
+    (["--grid", "seed=1,2"], "unknown option 'seed'"),  # --seeds gives the seeds
+    (["--grid", "total-steps=1000,abc"], "invalid int value: 'abc'"),
+    (["--grid", "eval-arenas=5", "--set", "eval-episodes=2"], "eval_arenas (5) must not exceed eval_episodes (2)"),
+    (["--grid", "total-steps=1000", "--set", "total_steps=2000"], "both give total_steps"),
+])
+def test_bad_grid_is_one_line_and_exit_2(tmp_path, capsys, args, message):
+    rc = main(["train", "bad", "--seeds", "0,1", "--root", str(tmp_path), *args])
+    assert rc == 2
+    assert message in _one_error_line(capsys)
+    assert not (tmp_path / "bad").exists()  # nothing written, no Ray started
+
+
+def test_bad_seeds_and_names_are_one_line_and_exit_2(tmp_path, capsys):
+    assert main(["train", "s", "--seeds", "0,x", "--root", str(tmp_path)]) == 2
+    assert "--seeds" in _one_error_line(capsys)
+    assert main(["train", "s", "--seeds", "1,1", "--root", str(tmp_path)]) == 2
+    assert "repeats a seed" in _one_error_line(capsys)
+    assert main(["train", "a/b", "--seeds", "0", "--root", str(tmp_path)]) == 2
+    assert "one folder name" in _one_error_line(capsys)
+
+
+def test_a_trial_name_reused_with_other_options_is_refused(tmp_path, capsys):
+    base = ["train", "s", "--seeds", "0", "--root", str(tmp_path), "--dry-run"]
+    assert main(base + ["--set", "total-steps=2000"]) == 0
+    plan.write_manifest(tmp_path / "s", plan.merge_manifest(tmp_path / "s", "train", plan.plan_train(
+        tmp_path / "s", [0], {}, {"total_steps": ["2000"]})))
+    capsys.readouterr()
+    assert main(base + ["--set", "total-steps=4000"]) == 2
+    assert "already has trial base_seed0 with other options" in _one_error_line(capsys)
+
+
+def test_without_ray_the_command_says_how_to_install_it(tmp_path):
+    code = ("import sys; sys.modules['ray'] = None\n"  # as if Ray were not installed
+            "from rl_sar.sweep.cli import main\n"
+            f"sys.exit(main(['train', 's', '--seeds', '0', '--root', {str(tmp_path)!r}]))")
+    proc = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        'rl_sar.sweep train: error: rl_sar.sweep runs its trials on Ray, which is not installed: '
+        'pip install -e ".[sweep]" in the repository (or pip install "rl_sar[sweep]")']
+
+
+@needs_ray
+def test_an_address_nobody_listens_on_is_one_line_and_exit_2(tmp_path, capsys):
+    with socket.socket() as s:  # a port that was free a moment ago
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    t0 = time.perf_counter()
+    rc = main(["train", "s", "--seeds", "0", "--root", str(tmp_path), "--address", f"127.0.0.1:{port}"])
+    assert rc == 2 and time.perf_counter() - t0 < 15
+    assert f"no Ray cluster answers at 127.0.0.1:{port}" in _one_error_line(capsys)
+
+
+# --------------------------------------------------------------------------------------------------
+# The report on hand-made test.jsonl histories
+# --------------------------------------------------------------------------------------------------
+
+def _test_row(checkpoint: str, step: int, success: float, collision: float) -> dict:
+    return {"checkpoint": checkpoint, "path": f"checkpoints/{checkpoint}.pt", "step": step, "episodes": 200,
+            "arenas": 100, "success_rate": success, "collision_rate": collision,
+            "timeout_rate": round(1.0 - success - collision, 6), "out_of_bounds_rate": 0.0,
+            "success_ci95": [0, 1], "collision_ci95": [0, 1], "timeout_ci95": [0, 1], "mean_reward": 0.0,
+            "mean_ep_length": 50.0}
+
+
+@pytest.fixture()
+def hand_made_sweep(tmp_path) -> Path:
+    """Two configs; 'a' has 4 seeds, 'b' 3 seeds, one of which has no row at step 2000 yet."""
+    sweep = tmp_path / "hand"
+    success = {("a", 0): [0.5, 0.9], ("a", 1): [0.6, 0.8], ("a", 2): [0.7, 0.95], ("a", 3): [0.1, 0.2],
+               ("b", 0): [0.2, 0.4], ("b", 1): [0.3, 0.5], ("b", 2): [0.4]}
+    trials = []
+    for (config, seed), values in success.items():
+        trial = plan.Trial(f"{config}_seed{seed}", config, seed, (), str(sweep / f"{config}_seed{seed}"))
+        trials.append(trial)
+        run = Path(trial.path)
+        run.mkdir(parents=True)
+        rows = [_test_row(f"step_{1000 * (i + 1):08d}", 1000 * (i + 1), v, 0.05) for i, v in enumerate(values)]
+        best = max(rows, key=lambda r: r["success_rate"])
+        rows += [dict(best, checkpoint="best"), dict(rows[-1], checkpoint="final")]
+        (run / "test.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    plan.write_manifest(sweep, plan.merge_manifest(sweep, "train", trials))
+    return sweep
+
+
+def test_report_aggregates_each_step_over_seeds(hand_made_sweep):
+    agg = aggregate_training(training_histories(hand_made_sweep), ReportConfig(reps=2000))
+    a, b = agg["a"], agg["b"]
+    assert a["seeds"] == [0, 1, 2, 3] and b["seeds"] == [0, 1, 2]
+    assert [p["step"] for p in a["curve"]] == [1000, 2000]
+    s1 = a["curve"][0]["success_rate"]  # 0.1, 0.5, 0.6, 0.7
+    assert s1["n"] == 4 and s1["median"] == pytest.approx(0.55) and s1["iqm"] == pytest.approx(0.55)
+    assert s1["ci"][0] <= s1["iqm"] <= s1["ci"][1] and s1["ci"][0] >= 0.1 and s1["ci"][1] <= 0.7
+    s2 = a["curve"][1]["success_rate"]  # 0.2, 0.8, 0.9, 0.95: the IQM drops the 0.2 outlier
+    assert s2["median"] == pytest.approx(0.85) and s2["iqm"] == pytest.approx(0.85)
+    b2 = b["curve"][1]["success_rate"]  # seed 2 has no row at step 2000
+    assert b2["n"] == 2 and b2["iqm"] == pytest.approx(0.45)
+    final = {p["checkpoint"]: p for p in a["checkpoints"]}
+    assert final["final"]["success_rate"]["iqm"] == pytest.approx(0.85)
+    assert final["best"]["steps"] == [2000] and final["best"]["n"] == 4
+    assert a["curve"][0]["collision_rate"]["ci"] == [0.05, 0.05]
+
+
+def test_report_command_prints_the_table_and_writes_the_figure(hand_made_sweep, capsys):
+    assert main(["report", str(hand_made_sweep), "--reps", "500"]) == 0
+    out = capsys.readouterr().out
+    assert "| step_00001000 | 1000 | 4 | 0.55 / 0.55 [" in out
+    assert re.search(r"\| final \| 2000 \| 4 \| 0\.85 / 0\.85 \[", out)
+    assert "## b (seeds 0, 1, 2)" in out
+    for name in ("report.md", "report.json", "report.png"):
+        assert (hand_made_sweep / name).stat().st_size > 0
+    numbers = json.loads((hand_made_sweep / "report.json").read_text())
+    assert numbers["configs"]["a"]["curve"][1]["success_rate"]["iqm"] == pytest.approx(0.85)
+
+
+def test_report_without_test_rows_is_one_line_and_exit_2(tmp_path, capsys):
+    sweep = tmp_path / "empty"
+    plan.write_manifest(sweep, plan.merge_manifest(sweep, "train", plan.plan_train(sweep, [0], {}, {})))
+    assert main(["report", str(sweep)]) == 2
+    assert "no test.jsonl rows in any trial" in _one_error_line(capsys)
+    assert main(["report", str(tmp_path / "nowhere")]) == 2
+    assert "no sweep.json" in _one_error_line(capsys)
+
+
+def test_report_of_validation_histories_reads_eval_jsonl(tmp_path):
+    sweep = tmp_path / "val"
+    trials = plan.plan_train(sweep, [0, 1], {}, {})
+    plan.write_manifest(sweep, plan.merge_manifest(sweep, "train", trials))
+    for t, s in zip(trials, (0.4, 0.8)):
+        Path(t.path).mkdir(parents=True)
+        Path(t.path, "eval.jsonl").write_text(json.dumps({"step": 500, "success_rate": s, "collision_rate": 0.0,
+                                                          "timeout_rate": 1 - s}) + "\n")
+    text, agg = write_report(sweep, ReportConfig(reps=500), source="validation")
+    assert agg["base"]["curve"][0]["success_rate"]["iqm"] == pytest.approx(0.6)
+    assert "validation set (eval.jsonl)" in text
+
+
+# --------------------------------------------------------------------------------------------------
+# Real sweeps on a local Ray
+# --------------------------------------------------------------------------------------------------
+
+def _marked_processes(marker: str) -> list[str]:
+    """Processes whose environment carries ``marker``: every process a sweep started (Ray's included)."""
+    found = []
+    needle = f"RL_SAR_SWEEP_TEST={marker}".encode()
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            if needle in Path(f"/proc/{pid}/environ").read_bytes():
+                cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ")[:120]
+                found.append(f"{pid} {cmdline!r}")
+        except OSError:
+            continue
+    return found
+
+
+def _assert_no_process_left(marker: str) -> None:
+    deadline = time.monotonic() + 10
+    while _marked_processes(marker) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert _marked_processes(marker) == []
+
+
+def _sweep_cmd(root: Path, name: str, total_steps: int) -> list[str]:
+    return [sys.executable, "-m", "rl_sar.sweep", "train", name, "--seeds", "0,1", "--root", str(root),
+            "--num-cpus", "2", "--set", f"total-steps={total_steps}", *TINY]
+
+
+def _start(cmd: list[str], marker: str) -> subprocess.Popen:
+    env = {**os.environ, "RL_SAR_SWEEP_TEST": marker, "PYTHONPATH": str(ROOT)}
+    env.pop("RAY_ADDRESS", None)
+    return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+
+
+def _wait_for(paths: list[Path], proc: subprocess.Popen, timeout: float = 120) -> None:
+    deadline = time.monotonic() + timeout
+    while not all(p.exists() for p in paths):
+        assert proc.poll() is None, proc.communicate()[0]
+        assert time.monotonic() < deadline, f"none of {paths} after {timeout} s"
+        time.sleep(0.05)
+
+
+def _train_child_of(run_dir: Path) -> tuple[int, int]:
+    """(pid, parent pid) of the train.py process writing ``run_dir``."""
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        try:
+            cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+            if b"rl_sar.train_cli" in cmdline and str(run_dir).encode() in cmdline:
+                ppid = int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+                return int(pid), ppid
+        except (OSError, ValueError):
+            continue
+    raise AssertionError(f"no train.py process for {run_dir}")
+
+
+def _evals(run_dir: Path) -> list[int]:
+    return [json.loads(line)["step"] for line in (run_dir / "eval.jsonl").read_text().splitlines() if line.strip()]
+
+
+def _resumed_at(run_dir: Path) -> list[int]:
+    return [int(m) for m in re.findall(r"resumed \S+ at step (\d+)", (run_dir / "train.log").read_text())]
+
+
+@pytest.fixture(scope="module")
+def killed_sweep(tmp_path_factory):
+    """A 2-trial sweep whose first trial's Ray worker is killed (SIGKILL) once it has a resume checkpoint."""
+    root = tmp_path_factory.mktemp("sweep")
+    marker = uuid.uuid4().hex
+    cmd = _sweep_cmd(root, "k", 6000)
+    proc = _start(cmd, marker)
+    run0 = root / "k" / "base_seed0"
+    _wait_for([run0 / "checkpoints" / "resume.pt"], proc)
+    _, worker = _train_child_of(run0)
+    os.kill(worker, signal.SIGKILL)
+    out, _ = proc.communicate(timeout=240)
+    return {"root": root, "cmd": cmd, "marker": marker, "rc": proc.returncode, "out": out}
+
+
+@needs_ray
+def test_a_two_trial_sweep_ends_with_two_complete_run_directories(killed_sweep):
+    assert killed_sweep["rc"] == 0, killed_sweep["out"]
+    _assert_no_process_left(killed_sweep["marker"])
+    sweep = killed_sweep["root"] / "k"
+    assert json.loads((sweep / "sweep.json").read_text())["trials"].keys() == {"base_seed0", "base_seed1"}
+    for seed in (0, 1):
+        run = sweep / f"base_seed{seed}"
+        assert trial_state(run) == DONE
+        assert (run / "checkpoints" / "best.pt").is_file() and list(run.glob("events.out.tfevents.*"))
+        assert _evals(run) == [2000, 4000, 6000]
+        config = json.loads((run / "config.json").read_text())
+        assert config["train"]["seed"] == seed and config["train"]["total_steps"] == 6000
+        assert config["env"]["obstacle_density"] == 0.0
+
+
+@needs_ray
+def test_a_trial_whose_worker_is_killed_resumes_from_its_resume_checkpoint(killed_sweep):
+    assert killed_sweep["rc"] == 0, killed_sweep["out"]
+    run0 = killed_sweep["root"] / "k" / "base_seed0"
+    resumed = _resumed_at(run0)
+    assert len(resumed) == 1 and 1000 <= resumed[0] < 6000, resumed  # continued, not from step 0
+    assert "base_seed0: done (resumed)" in killed_sweep["out"]
+    from rl_sar.dqn.agent import load_checkpoint
+    assert load_checkpoint(run0 / "checkpoints" / "final.pt")["step"] == 6000
+
+
+@needs_ray
+def test_the_same_command_again_does_no_finished_work(killed_sweep):
+    sweep = killed_sweep["root"] / "k"
+    before = {p: p.stat().st_mtime_ns for p in sweep.rglob("*") if p.is_file()}
+    marker = uuid.uuid4().hex
+    t0 = time.perf_counter()
+    proc = _start(killed_sweep["cmd"], marker)
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 0, out
+    assert "2 finished, 0 to run" in out and "nothing to do" in out
+    assert time.perf_counter() - t0 < 20  # no Ray started, no trial run
+    after = {p: p.stat().st_mtime_ns for p in sweep.rglob("*") if p.is_file()}
+    assert after == before
+    _assert_no_process_left(marker)
+
+
+@needs_ray
+def test_ctrl_c_stops_every_trial_resumably_and_the_same_command_continues_them(tmp_path):
+    marker = uuid.uuid4().hex
+    cmd = _sweep_cmd(tmp_path, "c", 5000)
+    runs = [tmp_path / "c" / f"base_seed{s}" for s in (0, 1)]
+    proc = _start(cmd, marker)
+    _wait_for([r / "checkpoints" / "resume.pt" for r in runs], proc)
+    os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in a terminal does: the whole process group
+    t0 = time.perf_counter()
+    out, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130, out
+    assert time.perf_counter() - t0 < 30
+    assert "run the same command again" in out
+    _assert_no_process_left(marker)
+    for run in runs:
+        assert trial_state(run) == RESUME  # stopped before the end, with a resume checkpoint
+
+    marker = uuid.uuid4().hex
+    proc = _start(cmd, marker)
+    out, _ = proc.communicate(timeout=240)
+    assert proc.returncode == 0, out
+    assert "0 finished, 2 to run" in out
+    _assert_no_process_left(marker)
+    for run in runs:
+        assert trial_state(run) == DONE
+        resumed = _resumed_at(run)
+        assert len(resumed) == 1 and 1000 <= resumed[0] < 5000, resumed
+        assert _evals(run) == [2000, 4000, 5000]
