@@ -377,3 +377,22 @@ def test_ctrl_c_stops_every_trial_resumably_and_the_same_command_continues_them(
         resumed = _resumed_at(run)
         assert len(resumed) == 1 and 1000 <= resumed[0] < 5000, resumed
         assert _evals(run) == [2000, 4000, 5000]
+
+
+def test_eval_cells_are_eval_py_command_lines_one_per_checkpoint_planner_direction_seed(tmp_path, capsys):
+    from rl_sar.evaluation import default_checkpoint
+
+    rc = main(["eval", "e", "--checkpoints", f"shipped={default_checkpoint()}", "--planners", "offline,none",
+               "--directions", "north,northeast", "--seeds", "0,1", "--set", "episodes=2", "--root", str(tmp_path),
+               "--dry-run"])
+    assert rc == 0
+    lines = [line.strip() for line in capsys.readouterr().out.splitlines() if "rl_sar.eval_cli" in line]
+    assert len(lines) == 8
+    assert lines[0].startswith(f"python -m rl_sar.eval_cli --seed 0 --out {tmp_path / 'e' / 'shipped+offline+north_seed0'}"
+                               f" --no-progress --checkpoint {default_checkpoint()} --planner offline --story search north")
+    assert any("--story search north-east for a missing hiker --episodes 2" in line for line in lines)
+    assert main(["eval", "e", "--checkpoints", str(default_checkpoint()), "--planners", "gpt", "--seeds", "0",
+                 "--root", str(tmp_path)]) == 2
+    assert "--planners: expected some of" in _one_error_line(capsys)
+    assert main(["eval", "e", "--checkpoints", str(tmp_path / "none.pt"), "--seeds", "0", "--root", str(tmp_path)]) == 2
+    assert "no checkpoint file" in _one_error_line(capsys)

@@ -209,7 +209,8 @@ def parse_checkpoints(text: str) -> dict[str, str]:
     for item in (p.strip() for p in text.split(",")):
         if not item:
             raise SweepError(f"--checkpoints: empty entry in {text!r}")
-        label, sep, path = item.partition("=")
+        # A path may itself hold '=' (a sweep's trial folders do): LABEL=PATH only when it is no path.
+        label, sep, path = ("", "", item) if Path(item).exists() else item.partition("=")
         if not sep:
             label, path = "", item
         p = Path(path)
