@@ -17,12 +17,13 @@ import pytest
 import torch
 
 from rl_sar.config import DQNConfig, EnvConfig, TrainConfig
-from rl_sar.dqn.agent import (CHECKPOINT_FORMAT, DQNAgent, check_shapes, load_checkpoint, load_policy,
-                              save_atomic)
+from rl_sar.dqn.agent import DQNAgent
+from rl_sar.dqn.checkpoint import CHECKPOINT_FORMAT, check_shapes, load_checkpoint, load_policy, save_atomic
 from rl_sar.dqn.network import NumpyGreedyPolicy, QNetwork
 from rl_sar.dqn.replay_buffer import Batch, ReplayBuffer
 from rl_sar.dqn.schedules import exponential_epsilon
-from rl_sar.dqn.trainer import Trainer, evaluate_policy
+from rl_sar.dqn.evaluate import evaluate_policy
+from rl_sar.dqn.trainer import Trainer
 
 EMPTY = EnvConfig(obstacle_density=0.0)
 
@@ -114,12 +115,25 @@ def test_gradient_steps_lower_the_loss_on_a_fixed_batch():
     assert agent.gradient_steps == 21
 
 
-def test_grad_norm_clipping_bounds_the_step():
+class _FlatSGD:
+    """theta <- theta - g on the explicit update's flat parameter vector."""
+
+    def __init__(self, flat):
+        self.flat = flat
+
+    def step(self, grad):
+        self.flat.sub_(grad)
+
+
+@pytest.mark.parametrize("update", ["autograd", "explicit"])
+def test_grad_norm_clipping_bounds_the_step(update):
     batch = _batch()
     grads = {}
     for clip in (0.0, 0.1):
-        agent = _hand_agent(gamma=GAMMA, max_grad_norm=clip, loss="mse")
-        agent.optimizer = torch.optim.SGD(agent.q_net.parameters(), lr=1.0)  # step = -gradient, readable
+        agent = _hand_agent(gamma=GAMMA, max_grad_norm=clip, loss="mse", update=update)
+        # step = -gradient, readable
+        agent.optimizer = (torch.optim.SGD(agent.q_net.parameters(), lr=1.0) if update == "autograd"
+                           else _FlatSGD(agent._flat))
         w0 = [p.detach().clone() for p in agent.q_net.parameters()]
         agent.update(batch)
         step = torch.cat([(p.detach() - w).flatten() for p, w in zip(agent.q_net.parameters(), w0)])
@@ -159,7 +173,7 @@ def test_target_network_equals_online_after_sync_and_not_between():
 def _tiny_trainer(tmp_path, env_cfg=EMPTY, n_envs=2, total_steps=200, **dqn_kwargs) -> Trainer:
     dqn = DQNConfig(**{"buffer_size": 1000, "batch_size": 16, "learning_starts": 100, **dqn_kwargs})
     train = TrainConfig(total_steps=total_steps, n_envs=n_envs, seed=3, eval_freq=10_000, eval_episodes=1,
-                        eval_arenas=1, checkpoint_freq=10_000, progress_bar=False, log_freq=100)
+                        eval_arenas=1, checkpoint_freq=10_000, progress_bar=False, log_freq=100, test_episodes=0)
     return Trainer(dataclasses.replace(env_cfg, max_episode_steps=20), dqn, train, tmp_path / "run")
 
 
@@ -261,14 +275,14 @@ def test_trainer_stores_truncated_transitions_as_non_terminal_with_the_real_fina
     env_cfg = EnvConfig(obstacle_density=0.0, arena_size_m=6.0, goal_distance_m=(1.5, 3.0))
     trainer = _tiny_trainer(tmp_path, env_cfg=env_cfg, n_envs=2, total_steps=400, learning_starts=10_000)
     steps = []
-    vec_step = trainer.vec.step
+    vec_step_wait = trainer.vec.step_wait  # the worker vector env's step() ends in step_wait() too
 
-    def recording_step(actions):
-        out = vec_step(actions)
+    def recording_step_wait():
+        out = vec_step_wait()
         steps.append(out)
         return out
 
-    trainer.vec.step = recording_step
+    trainer.vec.step_wait = recording_step_wait
     try:
         trainer.run()
     finally:
