@@ -25,7 +25,7 @@ from rl_sar.sweep import plan
 from rl_sar.sweep.cli import main
 from rl_sar.sweep.config import ReportConfig
 from rl_sar.sweep.report import aggregate_training, training_histories, write_report
-from rl_sar.sweep.runner import DONE, FRESH, RESUME, UNTESTED, trial_state
+from rl_sar.sweep.runner import DONE, FRESH, RESUME, UNTESTED, checkpoints_with_test_rows, trial_state
 
 ROOT = Path(__file__).resolve().parents[1]
 try:
@@ -37,7 +37,8 @@ needs_ray = pytest.mark.skipif(not HAVE_RAY, reason='needs Ray: pip install -e "
 
 TINY = ["--set", "eval-freq=2000", "--set", "eval-episodes=2", "--set", "eval-arenas=1",
         "--set", "learning-starts=500", "--set", "buffer-size=5000", "--set", "checkpoint-freq=1000",
-        "--set", "obstacle-density=0", "--set", "n-envs=2"]
+        "--set", "obstacle-density=0", "--set", "n-envs=2", "--set", "vector-mode=sync",
+        "--set", "test-episodes=2", "--set", "test-arenas=1"]
 
 
 # --------------------------------------------------------------------------------------------------
@@ -320,6 +321,15 @@ def test_a_two_trial_sweep_ends_with_two_complete_run_directories(killed_sweep):
         config = json.loads((run / "config.json").read_text())
         assert config["train"]["seed"] == seed and config["train"]["total_steps"] == 6000
         assert config["env"]["obstacle_density"] == 0.0
+        # The trainer tested best and final; the sweep tested every validation's snapshot.
+        assert checkpoints_with_test_rows(run) == {"best", "final", "step_00002000", "step_00004000", "step_00006000"}
+
+
+@needs_ray
+def test_the_report_of_a_real_sweep_reads_its_test_set_rows(killed_sweep, capsys):
+    assert main(["report", str(killed_sweep["root"] / "k"), "--reps", "500"]) == 0
+    out = capsys.readouterr().out
+    assert "## base (seeds 0, 1)" in out and "| step_00006000 | 6000 | 2 |" in out and "| final | 6000 | 2 |" in out
 
 
 @needs_ray
@@ -329,7 +339,7 @@ def test_a_trial_whose_worker_is_killed_resumes_from_its_resume_checkpoint(kille
     resumed = _resumed_at(run0)
     assert len(resumed) == 1 and 1000 <= resumed[0] < 6000, resumed  # continued, not from step 0
     assert "base_seed0: done (resumed)" in killed_sweep["out"]
-    from rl_sar.dqn.agent import load_checkpoint
+    from rl_sar.dqn.checkpoint import load_checkpoint
     assert load_checkpoint(run0 / "checkpoints" / "final.pt")["step"] == 6000
 
 

@@ -48,7 +48,7 @@ class TrialProcessDied(RuntimeError):
 # A trial's state, from its files
 # --------------------------------------------------------------------------------------------------
 
-def tested_checkpoints(run_dir: Path) -> set[str]:
+def checkpoints_with_test_rows(run_dir: Path) -> set[str]:
     """The ``checkpoint`` names that have a row in the run's test.jsonl."""
     path = Path(run_dir) / TEST_FILE
     if not path.is_file():
@@ -64,14 +64,21 @@ def tested_checkpoints(run_dir: Path) -> set[str]:
 
 
 def untested_snapshots(run_dir: Path) -> list[str]:
-    tested = tested_checkpoints(run_dir)
+    tested = checkpoints_with_test_rows(run_dir)
     return sorted(p.stem for p in (Path(run_dir) / "checkpoints").glob(SNAPSHOT_GLOB) if p.stem not in tested)
+
+
+def _testing_on(run_dir: Path) -> bool:
+    try:
+        return bool(json.loads((run_dir / "config.json").read_text())["train"].get("test_episodes", 0))
+    except (OSError, ValueError, KeyError):
+        return True
 
 
 def trial_state(run_dir: str | os.PathLike) -> str:
     ckpt = Path(run_dir) / "checkpoints"
     if (ckpt / "final.pt").is_file():
-        return UNTESTED if untested_snapshots(Path(run_dir)) else DONE
+        return UNTESTED if _testing_on(Path(run_dir)) and untested_snapshots(Path(run_dir)) else DONE
     if (ckpt / "resume.pt").is_file():
         return RESUME
     return FRESH
@@ -170,11 +177,17 @@ TEST_MODULE = "rl_sar.dqn.evaluate"
 def snapshot_test_args(run_dir: Path) -> list[str] | None:
     """The command that appends a test-set row for every policy snapshot of ``run_dir`` not yet tested.
 
-    None while the installed rl_sar has no test-set module (the trial then ends without test rows).
+    The snapshots are flown on the same test set as the trainer's best and final rows (the run's
+    ``test_episodes`` / ``test_arenas``). None where there is nothing to run: the run turned testing
+    off (``--test-episodes 0``), or the installed rl_sar has no test-set module.
     """
     if importlib.util.find_spec(TEST_MODULE) is None:
         return None
-    return ["-m", TEST_MODULE, str(run_dir), "--snapshots"]
+    train = json.loads((Path(run_dir) / "config.json").read_text())["train"]
+    if not train.get("test_episodes", 0):
+        return None
+    return ["-m", TEST_MODULE, str(run_dir), "--snapshots", "--episodes", str(train["test_episodes"]),
+            "--arenas", str(train["test_arenas"])]
 
 
 # --------------------------------------------------------------------------------------------------
