@@ -91,7 +91,7 @@ def _one_error_line(capsys) -> str:
     (["--grid", "learning-rate=1e-4,,2e-4"], "empty value"),
     (["--grid", "seed=1,2"], "unknown option 'seed'"),  # --seeds gives the seeds
     (["--grid", "total-steps=1000,abc"], "invalid int value: 'abc'"),
-    (["--grid", "eval-arenas=5", "--set", "eval-episodes=2"], "eval_arenas (5) must not exceed eval_episodes (2)"),
+    (["--grid", "eval-arenas=5", "--set", "eval-episodes=2"], "--eval-arenas (5) must not exceed --eval-episodes (2)"),
     (["--grid", "total-steps=1000", "--set", "total_steps=2000"], "both give total_steps"),
 ])
 def test_bad_grid_is_one_line_and_exit_2(tmp_path, capsys, args, message):
