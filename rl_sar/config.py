@@ -155,6 +155,8 @@ class DQNConfig:
     """Hidden layer widths of the MLP Q-network (paper: 2x64), units."""
     learning_rate: float = 2e-4
     """Adam step size alpha (paper 6.2), 1."""
+    learning_rate_end: Optional[float] = None
+    """Step size reached at the run's last step by a linear decay from learning_rate (None: constant), 1."""
     gamma: float = 0.99
     """Discount factor (paper 6.2), 1."""
     buffer_size: int = 200_000
@@ -190,6 +192,8 @@ class DQNConfig:
         if not self.hidden_sizes or any(h <= 0 for h in self.hidden_sizes):
             raise ValueError(f"hidden_sizes must be positive widths, got {self.hidden_sizes}")
         _positive(self, "learning_rate", "eps_start")
+        if self.learning_rate_end is not None:
+            _positive(self, "learning_rate_end")
         _positive_int(self, "buffer_size", "batch_size", "train_freq", "gradient_steps",
                       "target_update_interval", "n_step")
         if not 0.0 <= self.gamma <= 1.0:

@@ -542,3 +542,34 @@ def test_n_step_td_target_discounts_by_gamma_to_the_n():
     fast._explicit_gradients(batch)
     np.testing.assert_allclose(fast._flat_grad.numpy(),
                                torch.cat([p.grad.reshape(-1) for p in ref.q_net.parameters()]).numpy(), rtol=1e-5)
+
+
+def test_linear_learning_rate_schedule_by_hand():
+    from rl_sar.dqn.schedules import linear_learning_rate
+
+    assert linear_learning_rate(0, 1e-4, 1e-5, 1000) == pytest.approx(1e-4)
+    assert linear_learning_rate(500, 1e-4, 1e-5, 1000) == pytest.approx(5.5e-5)
+    assert linear_learning_rate(1000, 1e-4, 1e-5, 1000) == pytest.approx(1e-5)
+    assert linear_learning_rate(5000, 1e-4, 1e-5, 1000) == pytest.approx(1e-5)  # held after the horizon
+    assert linear_learning_rate(700, 2e-4, None, 1000) == 2e-4
+
+
+@pytest.mark.parametrize("update", ["explicit", "autograd"])
+def test_the_trainer_decays_the_learning_rate_to_its_end_value(tmp_path, update):
+    trainer = _tiny_trainer(tmp_path, total_steps=400, learning_rate=1e-3, learning_rate_end=1e-4, update=update)
+    seen = []
+    upd = trainer.agent.update
+
+    def recording_update(batch):
+        opt = trainer.agent.optimizer
+        seen.append(opt.lr if update == "explicit" else opt.param_groups[0]["lr"])
+        return upd(batch)
+
+    trainer.agent.update = recording_update
+    try:
+        trainer.run()
+    finally:
+        trainer.close()
+    assert seen and seen == sorted(seen, reverse=True)
+    # the last vector step starts at step 398 of 400
+    assert seen[0] < 1e-3 and seen[-1] == pytest.approx(1e-3 + (1e-4 - 1e-3) * 398 / 400)

@@ -135,6 +135,14 @@ class DQNAgent:
                 explicit_grad.clip_grad_norm(self._flat_grad, cfg.max_grad_norm)
         return loss, q_sa
 
+    def set_learning_rate(self, lr: float) -> None:
+        """The Adam step size of the next updates (a learning-rate schedule calls this)."""
+        if self.config.update == "explicit":
+            self.optimizer.lr = float(lr)
+        else:
+            for group in self.optimizer.param_groups:
+                group["lr"] = float(lr)
+
     def sync_target(self) -> None:
         """theta^- <- theta (paper 4.3). In-place copies: ten times cheaper than load_state_dict."""
         with torch.no_grad():

@@ -1,4 +1,4 @@
-"""The exploration schedule of paper section 4.4."""
+"""Schedules: exploration (paper section 4.4) and the learning rate."""
 
 from __future__ import annotations
 
@@ -10,3 +10,16 @@ def exponential_epsilon(t: int, eps_start: float, eps_min: float, decay: float) 
     if t < 0:
         raise ValueError(f"t must be >= 0, got {t}")
     return max(eps_min, eps_start * math.exp(-decay * t))
+
+
+def linear_learning_rate(t: int, lr_start: float, lr_end: float | None, horizon: int) -> float:
+    """alpha_t = alpha_0 + (alpha_end - alpha_0) * min(1, t / horizon); alpha_0 throughout when lr_end is None.
+
+    A step size that shrinks as the policy settles: late updates refine it instead of moving it, so
+    the greedy policy found by the middle of a run is still there at the end.
+    """
+    if t < 0:
+        raise ValueError(f"t must be >= 0, got {t}")
+    if lr_end is None:
+        return lr_start
+    return lr_start + (lr_end - lr_start) * min(1.0, t / horizon)

@@ -35,7 +35,7 @@ from rl_sar.dqn.checkpoint import (CHECKPOINT_FORMAT, load_checkpoint_or_previou
 from rl_sar.dqn.evaluate import TRAIN_SEED_LIMIT, evaluate_policy, format_row, snapshot_name, test_run
 from rl_sar.dqn.n_step import NStepCollector
 from rl_sar.dqn.replay_buffer import ReplayBuffer
-from rl_sar.dqn.schedules import exponential_epsilon
+from rl_sar.dqn.schedules import exponential_epsilon, linear_learning_rate
 from rl_sar.env.vector import make_env, make_vector_env
 from rl_sar.interrupts import Interrupted, StopSignals
 from rl_sar.dqn.run_dir import RESUME_FILE
@@ -274,6 +274,10 @@ class Trainer:
     def _training_step(self, epsilon: float) -> None:
         """One vector step: n_envs transitions into the buffer, and the gradient steps due meanwhile."""
         obs, n = self._obs, self.cfg.n_envs
+        d = self.dqn_config
+        if d.learning_rate_end is not None:
+            self.agent.set_learning_rate(linear_learning_rate(self.step, d.learning_rate, d.learning_rate_end,
+                                                              self.cfg.total_steps))
         actions = self.agent.act(obs, epsilon)  # epsilon-greedy (paper 4.4)
         # The gradient steps due at this vector step learn from the buffer as it was before the step
         # (a delay of n_envs transitions out of buffer_size). Taking them while the envs step changes
@@ -321,6 +325,8 @@ class Trainer:
     def _log(self, writer, bar, epsilon: float) -> None:
         fps = (self.step - self._step_start) / max(1e-9, time.perf_counter() - self._t_start)
         writer.add_scalar("train/epsilon", epsilon, self.step)
+        writer.add_scalar("train/learning_rate", self.agent.optimizer.lr if self.dqn_config.update == "explicit"
+                          else self.agent.optimizer.param_groups[0]["lr"], self.step)
         writer.add_scalar("time/fps", fps, self.step)
         if self._losses:
             writer.add_scalar("train/loss", float(np.mean(self._losses)), self.step)
