@@ -52,7 +52,7 @@ class EnvConfig:
     """Physics rate, Hz."""
     action_repeat: int = 24
     """Physics steps one action is held for (the paper's action repeat), steps."""
-    action_set: Literal["xyz7", "xy5", "body9"] = "xyz7"
+    action_set: Literal["xyz7", "xy5", "body9"] = "xy5"
     """xyz7: hover, +-X, +-Y, +-Z in the world frame (paper 6.2); xy5: hover, +-X, +-Y (xyz7 without the altitude moves); body9: body-frame fwd/back/left/right/up/down, yaw+-, hover (paper 2.3)."""
     yaw_rate_dps: float = 90.0
     """Yaw rate of the body9 yaw actions, degrees/s."""
@@ -68,7 +68,7 @@ class EnvConfig:
     """Range of start-to-goal distances drawn by a reset without options, m."""
     spawn_clearance_m: float = 0.5
     """Free space required around the drone's surface at a drawn start or goal, m."""
-    previous_action: bool = False
+    previous_action: bool = True
     """Append the previous action, one-hot (zeros after a reset), to the observation: a memoryless greedy policy can then tell A-B-A-B from a first A."""
     distance_scale_m: float = 10.0
     """Goal distance that the observation maps to 1.0 (larger distances read 1.0), m."""
@@ -153,8 +153,8 @@ class DQNConfig:
 
     hidden_sizes: tuple[int, ...] = (64, 64)
     """Hidden layer widths of the MLP Q-network (paper: 2x64), units."""
-    learning_rate: float = 2e-4
-    """Adam step size alpha (paper 6.2), 1."""
+    learning_rate: float = 5e-5
+    """Adam step size alpha (the paper's 6.2 uses 2e-4, which was measured here to drift after 50k steps), 1."""
     learning_rate_end: Optional[float] = None
     """Step size reached at the run's last step by a linear decay from learning_rate (None: constant), 1."""
     gamma: float = 0.99
@@ -284,3 +284,24 @@ def from_dict(cls, data: dict):
         raise ValueError(f"unknown {cls.__name__} fields: {sorted(unknown)}")
     fixed = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
     return cls(**fixed)
+
+
+# Named starting points for train.py's options (``--preset``): the command line overrides them.
+PRESETS: dict[str, dict[str, dict]] = {
+    # What this project trains by default (README, "Learning"): the previous action in the observation,
+    # no altitude actions, a smaller step size.
+    "default": {},
+    # The paper's section 6.2 setup as this project first trained it: the 38-d observation, the seven
+    # xyz actions, Adam at 2e-4 (with the measured departures that all presets share: Huber loss,
+    # step penalty, epsilon floor 0.1, batch 128).
+    "paper": {"EnvConfig": {"previous_action": False, "action_set": "xyz7"},
+              "DQNConfig": {"learning_rate": 2e-4, "learning_rate_end": None}},
+}
+
+
+def preset_configs(name: str) -> tuple[EnvConfig, DQNConfig]:
+    """The EnvConfig and DQNConfig of a named preset."""
+    if name not in PRESETS:
+        raise ValueError(f"unknown preset {name!r}; choose one of {', '.join(PRESETS)}")
+    preset = PRESETS[name]
+    return EnvConfig(**preset.get("EnvConfig", {})), DQNConfig(**preset.get("DQNConfig", {}))

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from rl_sar.cli_args import (HelpFormatter, add_dataclass_args, config_error, dataclass_from_args, flag,
                              log_level, native_output_silenced)
-from rl_sar.config import DQNConfig, EnvConfig, TrainConfig
+from rl_sar.config import PRESETS, DQNConfig, EnvConfig, TrainConfig, preset_configs
 from rl_sar.interrupts import Interrupted, StopSignals, exit_code
 
 DESCRIPTION = """\
@@ -59,6 +59,10 @@ def build_parser() -> argparse.ArgumentParser:
                         help="continue the run in --run-dir from its resume checkpoint, with the options it "
                              "was started with (only --total-steps and the run-length and output options may "
                              "change); a run stopped before its first checkpoint starts again from step 0")
+    parser.add_argument("--preset", default="default", choices=list(PRESETS), metavar="NAME",
+                        help="starting values of the options, which the command line overrides: default (this "
+                             "project's measured best) or paper (the paper's 38-d observation, seven xyz "
+                             "actions and Adam at 2e-4); default: default")
     parser.add_argument("--log-level", default="INFO", type=log_level, metavar="LEVEL",
                         help="how much to log: debug, info, warning or error (default: info)")
     add_dataclass_args(parser, TrainConfig, title="training run", groups=TRAIN_GROUPS)
@@ -151,11 +155,14 @@ def _main(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
             run_dir = getattr(args, "TrainConfig.run_dir", "")
             if not run_dir:
                 parser.error("--resume needs --run-dir DIR of the run to continue")
+            if args.preset != "default":
+                parser.error(f"--preset {args.preset} starts a new run; --resume continues {run_dir} with its own options")
             env_cfg, dqn_cfg, train_cfg = resume_configs(args, run_dir)
         else:
+            env_base, dqn_base = preset_configs(args.preset)
             train_cfg = dataclass_from_args(TrainConfig, args)
-            dqn_cfg = dataclass_from_args(DQNConfig, args)
-            env_cfg = dataclass_from_args(EnvConfig, args)
+            dqn_cfg = dataclass_from_args(DQNConfig, args, base=dqn_base)
+            env_cfg = dataclass_from_args(EnvConfig, args, base=env_base)
             if not train_cfg.run_dir:
                 stamp = time.strftime("%Y%m%d-%H%M%S")
                 train_cfg = dataclasses.replace(train_cfg, run_dir=str(Path("runs") / f"{stamp}_seed{train_cfg.seed}"))
@@ -172,8 +179,9 @@ def _main(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
 
     from rl_sar.dqn.trainer import Trainer
 
-    # Async envs run in forked workers: they ignore the signals, which the main process handles for all.
-    with _signals_ignored(train_cfg.vector_mode == "async"):
+    # Worker and async envs run in forked processes: they ignore the signals, which the main process
+    # handles for all.
+    with _signals_ignored(train_cfg.vector_mode in ("async", "worker")):
         trainer = Trainer(env_cfg, dqn_cfg, train_cfg, train_cfg.run_dir)
     try:
         with logging_redirect_tqdm():  # log lines above the progress bar, not over it

@@ -573,3 +573,28 @@ def test_the_trainer_decays_the_learning_rate_to_its_end_value(tmp_path, update)
     assert seen and seen == sorted(seen, reverse=True)
     # the last vector step starts at step 398 of 400
     assert seen[0] < 1e-3 and seen[-1] == pytest.approx(1e-3 + (1e-4 - 1e-3) * 398 / 400)
+
+
+def test_an_old_format_checkpoint_keeps_the_observation_it_was_trained_on(tmp_path):
+    from rl_sar.config import to_dict
+    from rl_sar.dqn.checkpoint import checkpoint_env_config
+    from rl_sar.env.sar_env import SAREnv
+    from rl_sar.evaluation import mission_env_config
+    from rl_sar.mission import MissionConfig
+
+    # A checkpoint written before the previous-action option existed: its env_config lacks the field.
+    old_env = {k: v for k, v in to_dict(EnvConfig(action_set="xyz7")).items() if k != "previous_action"}
+    cfg = checkpoint_env_config(old_env)
+    assert cfg.previous_action is False and EnvConfig().previous_action is True
+    mission_cfg = mission_env_config(old_env, MissionConfig())
+    env = SAREnv(dataclasses.replace(mission_cfg, obstacle_density=0.0))
+    try:
+        assert env.observation_space.shape == (38,)  # flown with the observation it was trained on
+    finally:
+        env.close()
+    path = tmp_path / "old.pt"
+    torch.save({"format": CHECKPOINT_FORMAT, "q_net": QNetwork(38, 7).state_dict(), "step": 1,
+                "env_config": old_env, "dqn_config": {}}, path)
+    assert load_policy(path, 38, 7).obs_dim == 38
+    with pytest.raises(ValueError, match=r"observation size 38 and 7 actions.*observation size 43 and 5"):
+        load_policy(path, 43, 5)  # the new default env: the mismatch is named

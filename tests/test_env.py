@@ -322,7 +322,8 @@ def test_set_goal_restarts_progress(post_env):
     env = post_env.unwrapped
     env.reset(options={"world": scene(), "start": (0.0, 0.0), "goal": (5.0, 0.0)})
     obs = env.set_goal((0.0, -8.0))
-    assert obs[-2] == pytest.approx(0.8) and obs[-1] == pytest.approx(-0.5)
+    n = EMPTY.n_rays  # [lidar | distance | bearing | previous action]
+    assert obs[n] == pytest.approx(0.8) and obs[n + 1] == pytest.approx(-0.5)
     *_, info = env.step(HOVER)
     assert info["reward_terms"]["progress"] == 0 and np.allclose(info["goal"], (0.0, -8.0, EMPTY.altitude_m))
 
@@ -429,7 +430,8 @@ def test_default_arena_blocks_straight_flights(dense_env):
 
 
 def test_vector_env_same_step_autoreset():
-    cfg = dataclasses.replace(SPARSE, max_episode_steps=5)
+    # the 38-d observation: with the previous action in it, the first hover would change the observation
+    cfg = dataclasses.replace(SPARSE, max_episode_steps=5, previous_action=False)
     vec = make_vector_env(2, config=cfg)
     try:
         assert vec.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
@@ -459,7 +461,7 @@ def test_vector_env_same_step_autoreset():
 
 def test_async_vector_env_matches_sync():
     cfg = dataclasses.replace(SPARSE, max_episode_steps=4)
-    actions = np.random.default_rng(5).integers(0, 7, size=(9, 2))
+    actions = np.random.default_rng(5).integers(0, 5, size=(9, 2))
     results = []
     for mode in ("sync", "async"):
         vec = make_vector_env(2, config=cfg, mode=mode)
@@ -483,7 +485,7 @@ def test_body9_yaw_turns_and_forward_follows_the_heading():
     try:
         assert env.action_space.n == 9
         obs, info = env.reset(options={"world": scene(), "start": (0.0, 0.0), "goal": (5.0, 0.0)})
-        assert obs[-1] == pytest.approx(0.0)
+        assert obs[cfg.n_rays + 1] == pytest.approx(0.0)
         turn = cfg.yaw_rate_dps * cfg.dt  # degrees per yaw action
         n_turns = round(90 / turn)
         for _ in range(n_turns):
@@ -491,7 +493,7 @@ def test_body9_yaw_turns_and_forward_follows_the_heading():
         np.testing.assert_allclose(info["position"], (0.0, 0.0, cfg.altitude_m))  # turning does not move
         yaw = math.radians(n_turns * turn)
         np.testing.assert_allclose(info["orientation"], (0, 0, math.sin(yaw / 2), math.cos(yaw / 2)), atol=1e-9)
-        assert obs[-1] == pytest.approx(-yaw / math.pi)  # the goal (east) is now to the right
+        assert obs[cfg.n_rays + 1] == pytest.approx(-yaw / math.pi)  # the goal (east) is now to the right
         _, _, _, _, info = env.step(BODY9_ACTIONS.index("forward"))
         step = cfg.step_length_m
         np.testing.assert_allclose(info["position"], (step * math.cos(yaw), step * math.sin(yaw), cfg.altitude_m),

@@ -200,9 +200,16 @@ def export_policy(checkpoint: str | os.PathLike, out: str | os.PathLike) -> dict
     small = {"format": CHECKPOINT_FORMAT, "q_net": ck["q_net"], "step": ck["step"],
              "env_config": ck["env_config"], "dqn_config": ck["dqn_config"], "eval": ck.get("eval"),
              "source": str(checkpoint)}
-    for key in ("test", "train_config"):
-        if key in ck:
-            small[key] = ck[key]
+    if "train_config" in ck:
+        small["train_config"] = ck["train_config"]
+    # the checkpoint's test-set row, when its run directory has one (python -m rl_sar.dqn.evaluate)
+    test_file = Path(checkpoint).resolve().parent.parent / "test.jsonl"
+    if test_file.is_file():
+        import json
+        rows = [json.loads(line) for line in test_file.read_text().splitlines() if line.strip()]
+        mine = [r for r in rows if r.get("checkpoint") == Path(checkpoint).stem]
+        if mine:
+            small["test"] = {k: v for k, v in mine[-1].items() if k != "mtime"}
     save_atomic(small, out)
     return small
 

@@ -42,7 +42,8 @@ def _make_envs(config: Optional[EnvConfig], max_episode_steps: Optional[int], in
 def _worker(conn, lo: int, count: int, config, max_episode_steps, info_keys, shared: dict,
             parent_ends: list) -> None:
     """One worker: envs ``lo .. lo + count - 1`` of the vector, stepped in a plain loop."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's to handle
+    for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):  # the main process handles stops for all
+        signal.signal(signum, signal.SIG_IGN)
     # A forked child holds copies of the parent's pipe ends; closing them lets recv() see EOF, and the
     # worker exit, as soon as the parent is gone (even after a kill -9, which runs no cleanup).
     for end in parent_ends:
