@@ -7,8 +7,13 @@ Cases
 - ``env``: one bare ``SAREnv`` as training builds it (``make_env``: default EnvConfig, 200-step limit),
   random actions, resets and arena builds included. Also shown: the same run excluding the time spent
   building arenas, and excluding every reset (step() alone).
-- ``vec sync/async N``: ``make_vector_env(N, mode)`` (SAME_STEP autoreset), random actions; env steps/s
-  counts every sub-env's step.
+- ``vec sync/worker/async N``: ``make_vector_env(N, mode)`` (SAME_STEP autoreset), random actions; env
+  steps/s counts every sub-env's step. ``worker`` is the trainer's default (all N envs in one worker
+  process, ``n_workers=1``); ``vec worker N, 2 workers`` splits them over two (``n_workers=2``). Here
+  ``vec.step`` waits for every step, so a worker's round trip is all cost; in training the learner's
+  gradient steps run during it (``bench/train_profile.py`` measures that).
+  ``training infos``: the vector env as the trainer builds it (infos cut down to termination_reason),
+  ``worker`` (today's trainer) and ``sync`` (the trainer before the worker mode).
 - ``floor``: the simulator alone in the same arena: move the drone's sphere with
   ``resetBasePositionAndOrientation`` and cast 36 rays with one ``rayTestBatch`` (inputs prepared in
   advance), from free points of the arena. No env can be faster than this.
@@ -19,6 +24,7 @@ Targets: one env >= 0.7 x floor (aim 0.8); the training vector env (4 envs) >= 1
 
     python bench/env_throughput.py                 # about 2 minutes
     python bench/env_throughput.py --reps 5 --seconds 5
+    python bench/env_throughput.py --reps 1 --seconds 0.5 --frames 3 --no-async   # a smoke run
 """
 
 from __future__ import annotations
@@ -42,6 +48,7 @@ from rl_sar.env.vector import make_env, make_vector_env
 from rl_sar.env.world import generate_world
 
 VEC_SIZES = (1, 2, 4)
+TWO_WORKER_SIZES = (2, 4)  # worker mode with n_workers=2 (one env per worker needs at least 2 envs)
 CHECK_EVERY = 50  # steps between clock reads
 
 
@@ -155,6 +162,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--frames", type=int, default=30, help="camera frames per rep and resolution")
     ap.add_argument("--seed", type=int, default=0, help="seed of arenas and random actions")
     ap.add_argument("--no-async", action="store_true", help="skip the AsyncVectorEnv cases")
+    ap.add_argument("--no-worker", action="store_true", help="skip the worker-process (WorkerVectorEnv) cases")
     args = ap.parse_args(argv)
     if args.reps <= 0 or args.seconds <= 0 or args.frames <= 0:
         raise ValueError(f"--reps, --seconds and --frames must be > 0, got {args.reps}, {args.seconds}, {args.frames}")
@@ -178,17 +186,24 @@ def main(argv: list[str] | None = None) -> None:
     env.reset(seed=args.seed)
     env_actions = rng.integers(0, env.action_space.n, size=100_000)
 
-    modes = ("sync",) if args.no_async else ("sync", "async")
-    vecs = {}
+    modes = ["sync"] + ([] if args.no_worker else ["worker"]) + ([] if args.no_async else ["async"])
+    vecs = {}  # case name -> (vector env, its random actions)
+
+    def add_vec(name: str, n: int, **kwargs) -> None:
+        vec = make_vector_env(n, config=cfg, **kwargs)
+        vec.reset(seed=args.seed + 1000 * n)
+        vecs[name] = (vec, rng.integers(0, env.action_space.n, size=(20_000, n)))
+
     for mode in modes:
         for n in VEC_SIZES:
-            vec = make_vector_env(n, config=cfg, mode=mode)
-            vec.reset(seed=args.seed + 1000 * n)
-            vecs[(mode, n)] = (vec, rng.integers(0, env.action_space.n, size=(20_000, n)))
+            add_vec(f"vec {mode} {n}", n, mode=mode)
+        if mode == "worker":
+            for n in TWO_WORKER_SIZES:
+                add_vec(f"vec worker {n}, 2 workers", n, mode="worker", n_workers=2)
     # The vector env as the trainer builds it: infos cut down to termination_reason (KeepInfo).
-    train_vec = make_vector_env(4, config=cfg, mode="sync", info_keys=("termination_reason",))
-    train_vec.reset(seed=args.seed + 9000)
-    vecs[("sync", "4 training infos")] = (train_vec, rng.integers(0, env.action_space.n, size=(20_000, 4)))
+    training_modes = ["sync"] + ([] if args.no_worker else ["worker"])
+    for mode in training_modes:
+        add_vec(f"vec {mode} 4 training infos", 4, mode=mode, info_keys=("termination_reason",))
 
     # The floor: a bare simulator holding the same arena as the env's first one.
     floor_sim = Simulator(cfg.drone_radius_m, cfg.drone_mass_kg)
@@ -213,8 +228,8 @@ def main(argv: list[str] | None = None) -> None:
         res.add("env excl. arena builds", run.steps / (run.seconds - run.build_s))
         res.add("env step() alone (excl. all resets)", run.steps / (run.seconds - run.reset_s))
         res.add("floor", time_floor(floor_sim.client, floor_sim.drone, poses, args.seconds))
-        for (mode, n), (vec, actions) in vecs.items():
-            res.add(f"vec {mode} {n}", time_vector_env(vec, actions, args.seconds))
+        for name, (vec, actions) in vecs.items():
+            res.add(name, time_vector_env(vec, actions, args.seconds))
         for name, cam in cameras.items():
             res.add(f"camera {name}", time_camera(cam, cam_poses, args.frames))
         seed = args.seed + 10_000 + rep
@@ -237,7 +252,7 @@ def main(argv: list[str] | None = None) -> None:
     print("| case | steps/s | us/step | vs one env |")
     print("|---|---|---|---|")
     order = ["env", "env excl. arena builds", "env step() alone (excl. all resets)", "floor"]
-    order += [f"vec {mode} {n}" for mode in modes for n in VEC_SIZES] + ["vec sync 4 training infos"]
+    order += list(vecs)
     for name in order:
         med = res.median(name)
         print(f"| {name} | {fmt(res.rows[name])} | {1e6 / med:,.0f} | {med / one_env:.2f} |")
@@ -260,7 +275,12 @@ def main(argv: list[str] | None = None) -> None:
           f"excl. arena builds {res.median('env excl. arena builds') / floor:.2f}; "
           f"step() alone {res.median('env step() alone (excl. all resets)') / floor:.2f}")
     print(f"vec sync 4 / one env = {res.median('vec sync 4') / one_env:.2f} per env step with full infos, "
-          f"{res.median('vec sync 4 training infos') / one_env:.2f} as training builds it (target >= 1.0)")
+          f"{res.median('vec sync 4 training infos') / one_env:.2f} as the old trainer built it (target >= 1.0)")
+    if not args.no_worker:
+        print(f"vec worker 4 / one env = {res.median('vec worker 4') / one_env:.2f} per env step with full infos, "
+              f"{res.median('vec worker 4 training infos') / one_env:.2f} as training builds it (waiting for "
+              f"every step: no overlap with learning here); 2 workers "
+              f"{res.median('vec worker 4, 2 workers') / one_env:.2f}")
 
     for vec, _ in vecs.values():
         vec.close()
