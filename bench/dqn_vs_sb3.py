@@ -2,7 +2,18 @@
 """Our DQN against Stable-Baselines3's, side by side: wall time per 100k steps and validation success.
 
     python bench/dqn_vs_sb3.py                       # the full setting: 100k steps, 3 seeds, 4 envs
-    python bench/dqn_vs_sb3.py --steps 30000 --seeds 2   # about 10 minutes on 2 loaded cores
+    python bench/dqn_vs_sb3.py --steps 30000 --seeds 2   # about 15 minutes on 2 loaded cores
+    python bench/dqn_vs_sb3.py --learners ours,sb3       # without the old trainer
+
+Learners (``--learners``), all in the same run, each timed against SB3's:
+
+* ``ours`` -- today's default trainer: ``DQNConfig.update="explicit"`` (the hand-written gradient
+  step and a flat Adam, ``rl_sar/dqn/explicit_grad.py``) with ``TrainConfig.vector_mode="worker"``
+  (the envs step in a forked worker process while the learner takes its gradient steps, so it uses
+  two cores where SB3 uses one);
+* ``old`` -- the trainer before that speed work: ``update="autograd"`` (torch autograd, fused torch
+  Adam) with ``vector_mode="sync"`` (gymnasium's SyncVectorEnv: one process, one core);
+* ``sb3`` -- Stable-Baselines3's DQN on a DummyVecEnv (one process).
 
 Both learners train on the same env (``make_env`` with the same ``EnvConfig``,
 200-step episodes), from the same seeds (sub-env i starts from seed*1000 + i,
@@ -10,7 +21,7 @@ as our trainer seeds its vector env), with the same hyperparameters
 (``DQNConfig`` defaults: 2x64 MLP, lr, gamma, buffer, batch, one gradient step
 per ``train_freq`` transitions, learning_starts, target update every 500
 transitions) and torch on 1 thread. Each is then scored by
-``rl_sar.dqn.trainer.evaluate_policy`` on the same validation episodes (SB3
+``rl_sar.dqn.evaluate.evaluate_policy`` on the same validation episodes (SB3
 through ``model.predict(obs, deterministic=True)``).
 
 Two modes, because the paper and SB3 use different losses:
@@ -25,9 +36,10 @@ epsilon_t = max(eps_min, eps_0 exp(-lambda t)) by overriding ``_on_step``, with 
 SB3's ``num_timesteps`` (transitions, as ours). Remaining differences, stated
 rather than hidden: before ``learning_starts`` SB3 acts uniformly at random
 (ours follows epsilon_t, which is 0.86-1.0 there); SB3 explores per vector step
-(all envs random or none), ours per env; our Adam is the fused one. Timing
-covers training only (``learn`` / ``Trainer.run`` less its evaluations); ours
-includes its TensorBoard logging and its final checkpoint.
+(all envs random or none), ours per env; our Adam is a flat one (``old``: the fused
+torch Adam), the same algorithm. Timing covers training only (``learn`` /
+``Trainer.run`` less its one validation, with no test set); ours includes its
+TensorBoard logging, its resume checkpoint and its final checkpoint.
 """
 
 from __future__ import annotations
@@ -55,6 +67,12 @@ from rl_sar.dqn.evaluate import evaluate_policy  # noqa: E402
 from rl_sar.dqn.trainer import Trainer  # noqa: E402
 from rl_sar.env.vector import make_env  # noqa: E402
 
+LEARNERS = ("ours", "old", "sb3")
+# our trainers: (DQNConfig.update, TrainConfig.vector_mode, label); "ours" is whatever the defaults are now
+OURS = {
+    "ours": (DQNConfig().update, TrainConfig().vector_mode, "rl_sar DQN"),
+    "old": ("autograd", "sync", "rl_sar DQN, old trainer"),
+}
 MODES = {
     # mode: (TD loss, gradient-norm clip; 0 = none), the same for both learners
     "sb3": ("huber", 10.0),
@@ -146,13 +164,18 @@ def run_sb3(env_cfg: EnvConfig, dqn: DQNConfig, n_envs: int, steps: int, seed: i
     return policy, wall, done_steps, model
 
 
-def run_ours(env_cfg: EnvConfig, dqn: DQNConfig, n_envs: int, steps: int, seed: int, mode: str, workdir: Path):
+def run_ours(env_cfg: EnvConfig, dqn: DQNConfig, n_envs: int, steps: int, seed: int, mode: str, workdir: Path,
+             learner: str = "ours"):
+    """One run of our trainer ``learner`` (a key of OURS); (greedy policy, training wall s, steps, trainer)."""
     loss, max_grad_norm = MODES[mode]
-    dqn = dataclasses.replace(dqn, loss=loss, max_grad_norm=max_grad_norm)
+    update, vector_mode, _ = OURS[learner]
+    dqn = dataclasses.replace(dqn, loss=loss, max_grad_norm=max_grad_norm, update=update)
     # One validation episode at the end (the trainer always evaluates once); its time is subtracted.
+    # No test set: the trainer's default would fly 300 episodes with each of best.pt and final.pt.
     train = TrainConfig(total_steps=steps, n_envs=n_envs, seed=seed, eval_freq=steps, eval_episodes=1,
-                        eval_arenas=1, checkpoint_freq=steps, progress_bar=False, torch_threads=1)
-    trainer = Trainer(env_cfg, dqn, train, workdir / f"ours_{mode}_seed{seed}")
+                        eval_arenas=1, checkpoint_freq=steps, test_episodes=0, progress_bar=False,
+                        torch_threads=1, vector_mode=vector_mode)
+    trainer = Trainer(env_cfg, dqn, train, workdir / f"{learner}_{mode}_seed{seed}")
     eval_time = [0.0]
     inner = trainer._evaluate
 
@@ -176,6 +199,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--eval-episodes", type=int, default=100, help="validation episodes per trained model")
     parser.add_argument("--eval-arenas", type=int, default=10, help="validation arenas they are spread over")
     parser.add_argument("--modes", default="sb3,paper", help="comma list of: " + ", ".join(MODES))
+    parser.add_argument("--learners", default=",".join(LEARNERS),
+                        help="comma list of: ours (today's trainer), old (autograd + sync), sb3")
     parser.add_argument("--out", type=Path, help="also write the results as JSON here")
     args = parser.parse_args(argv)
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]
@@ -186,6 +211,9 @@ def main(argv: list[str] | None = None) -> int:
     bad = [m for m in modes if m not in MODES]
     if bad or not modes:
         parser.error(f"--modes must be a comma list of {sorted(MODES)}, got {args.modes!r}")
+    learners = [x.strip() for x in args.learners.split(",") if x.strip()]
+    if not learners or any(x not in LEARNERS for x in learners) or len(set(learners)) != len(learners):
+        parser.error(f"--learners must be a comma list of distinct {list(LEARNERS)}, got {args.learners!r}")
     logging.basicConfig(level=logging.WARNING)
     torch.set_num_threads(1)
 
@@ -194,20 +222,24 @@ def main(argv: list[str] | None = None) -> int:
     print(f"env: EnvConfig() defaults, {MAX_EPISODE_STEPS}-step episodes; dqn: {dqn}")
     print(f"steps {args.steps}, seeds {args.seeds}, n_envs {args.n_envs}, validation {args.eval_episodes} episodes "
           f"over {args.eval_arenas} arenas, torch threads 1, modes {modes}", flush=True)
+    for name in learners:
+        if name in OURS:
+            print(f"{name}: update={OURS[name][0]!r}, vector_mode={OURS[name][1]!r}")
     rows = []
     with tempfile.TemporaryDirectory(prefix="dqn_vs_sb3_") as tmp:
         for mode in modes:
             for seed in range(args.seeds):
-                # alternate which learner runs first, so a change in the machine's load falls on both
-                order = ("ours", "sb3") if seed % 2 == 0 else ("sb3", "ours")
+                # rotate which learner runs first, so a change in the machine's load falls on all
+                k = seed % len(learners)
+                order = learners[k:] + learners[:k]
                 for impl in order:
-                    if impl == "ours":
+                    if impl in OURS:
                         policy, wall, done, handle = run_ours(env_cfg, dqn, args.n_envs, args.steps, seed, mode,
-                                                              Path(tmp))
+                                                              Path(tmp), learner=impl)
                     else:
                         policy, wall, done, handle = run_sb3(env_cfg, dqn, args.n_envs, args.steps, seed, mode)
                     metrics = evaluate_policy(policy, env_cfg, args.eval_episodes, args.eval_arenas)
-                    if impl == "ours":
+                    if impl in OURS:
                         handle.close()
                     row = {"mode": mode, "impl": impl, "seed": seed, "steps": done, "train_wall_s": round(wall, 2),
                            "s_per_100k": round(wall / done * 100_000, 1), "steps_per_s": round(done / wall, 1),
@@ -220,28 +252,40 @@ def main(argv: list[str] | None = None) -> int:
                           f"{row['timeout_rate']:.2f} reward {row['mean_reward']:.2f}", flush=True)
 
     print()
-    print("| mode | learner | s / 100k steps | steps/s | success | collision | timeout | speed ours/SB3 |")
+    # speed = SB3's time / the learner's (> 1: faster than SB3); without SB3 in the run, against the first learner
+    base = "sb3" if "sb3" in learners else learners[0]
+    base_label = "SB3" if base == "sb3" else base
+    print(f"| mode | learner | s / 100k steps | steps/s | success | collision | timeout | speed vs {base_label} |")
     print("|---|---|---|---|---|---|---|---|")
     summary = {}
     for mode in modes:
-        per = {impl: [r for r in rows if r["mode"] == mode and r["impl"] == impl] for impl in ("ours", "sb3")}
+        per = {impl: [r for r in rows if r["mode"] == mode and r["impl"] == impl] for impl in learners}
         t = {impl: statistics.mean(r["s_per_100k"] for r in per[impl]) for impl in per}
-        ratio = t["sb3"] / t["ours"]
-        summary[mode] = {"speed_ratio_ours_over_sb3": round(ratio, 2)}
-        for impl, label in (("ours", "rl_sar DQN"), ("sb3", "SB3 DQN")):
+        summary[mode] = {}
+        for impl in learners:
+            ratio = t[base] / t[impl]
+            if impl != base:
+                summary[mode][f"speed_ratio_{impl}_over_{base}"] = round(ratio, 2)
             rs = per[impl]
             succ = [r["success_rate"] for r in rs]
             summary[mode][impl] = {"s_per_100k": round(t[impl], 1), "success_mean": round(statistics.mean(succ), 3)}
+            label = OURS[impl][2] if impl in OURS else "SB3 DQN"
             print(f"| {mode} | {label} | {t[impl]:.0f} | {statistics.mean(r['steps_per_s'] for r in rs):.0f} | "
                   f"{_spread(succ)} | {_spread([r['collision_rate'] for r in rs])} | "
-                  f"{_spread([r['timeout_rate'] for r in rs])} | {f'{ratio:.2f}x' if impl == 'ours' else '1.00'} |")
+                  f"{_spread([r['timeout_rate'] for r in rs])} | {ratio:.2f}x |")
+        if "ours" in learners and "old" in learners:
+            summary[mode]["speed_ratio_ours_over_old"] = round(t["old"] / t["ours"], 2)
     print()
     for mode, s in summary.items():
-        verdict = "meets" if s["speed_ratio_ours_over_sb3"] >= 1.5 else "MISSES"
-        quality = ">=" if s["ours"]["success_mean"] >= s["sb3"]["success_mean"] else "<"
-        print(f"{mode}: ours is {s['speed_ratio_ours_over_sb3']:.2f}x SB3's speed ({verdict} the 1.5x target); "
-              f"success {s['ours']['success_mean']:.2f} {quality} SB3's {s['sb3']['success_mean']:.2f} "
-              f"at {args.steps} steps")
+        for impl in (x for x in learners if x in OURS and "sb3" in learners):
+            ratio = s[f"speed_ratio_{impl}_over_sb3"]
+            verdict = "meets" if ratio >= 1.5 else "MISSES"
+            quality = ">=" if s[impl]["success_mean"] >= s["sb3"]["success_mean"] else "<"
+            print(f"{mode}: {impl} is {ratio:.2f}x SB3's speed ({verdict} the 1.5x target); "
+                  f"success {s[impl]['success_mean']:.2f} {quality} SB3's {s['sb3']['success_mean']:.2f} "
+                  f"at {args.steps} steps")
+        if "speed_ratio_ours_over_old" in s:
+            print(f"{mode}: ours is {s['speed_ratio_ours_over_old']:.2f}x the old trainer's speed")
     if args.out:
         args.out.write_text(json.dumps({"args": {k: str(v) for k, v in vars(args).items()}, "rows": rows,
                                         "summary": summary}, indent=2))
