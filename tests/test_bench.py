@@ -1,0 +1,47 @@
+"""The benchmarks still run: their ``--quick`` smoke runs exit 0 and print their tables.
+
+Timings are not checked (they are the benchmarks' job, on a quiet machine); only that the scripts
+work against today's agent and trainer, so they do not rot between measurements.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _bench(script: str, *args: str, timeout: float = 120) -> str:
+    proc = subprocess.run([sys.executable, str(ROOT / "bench" / script), *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout)
+    assert proc.returncode == 0, f"bench/{script} {' '.join(args)} exited {proc.returncode}:\n{proc.stderr[-3000:]}"
+    return proc.stdout
+
+
+def test_gradient_step_quick_prints_both_updates_and_the_breakdown():
+    out = _bench("gradient_step.py", "--quick")
+    assert "| us per step | autograd | explicit | autograd / explicit |" in out
+    for row in ("**whole step**", "| sampling |", "| backward |", "| clip |", "| Adam |", "sum of the phases"):
+        assert row in out, f"gradient_step.py --quick printed no {row!r} row:\n{out}"
+    assert "explicit is " in out and "x faster than autograd" in out
+
+
+def test_train_profile_quick_prints_both_trainers():
+    out = _bench("train_profile.py", "--quick")
+    assert "old: autograd + sync" in out and "new: explicit + worker" in out
+    for row in ("| env stepping |", "| gradient steps |", "| validation |", "| checkpoints |", "| other |",
+                "**total wall**"):
+        assert row in out, f"train_profile.py --quick printed no {row!r} row:\n{out}"
+    assert "the speed of old" in out
+
+
+@pytest.mark.parametrize("script,args,named", [("gradient_step.py", ["--reps", "0"], "got 0"),
+                                               ("train_profile.py", ["--trainers", "old,nope"], "'old,nope'")])
+def test_benches_name_a_bad_value(script, args, named):
+    proc = subprocess.run([sys.executable, str(ROOT / "bench" / script), *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=60)
+    assert proc.returncode == 2 and named in proc.stderr, proc.stderr
