@@ -362,7 +362,7 @@ def test_the_same_command_again_does_no_finished_work(killed_sweep):
 @needs_ray
 def test_ctrl_c_stops_every_trial_resumably_and_the_same_command_continues_them(tmp_path):
     marker = uuid.uuid4().hex
-    cmd = _sweep_cmd(tmp_path, "c", 5000)
+    cmd = _sweep_cmd(tmp_path, "c", 12000)  # long enough that no trial ends before the signal, even when loaded
     runs = [tmp_path / "c" / f"base_seed{s}" for s in (0, 1)]
     proc = _start(cmd, marker)
     _wait_for([r / "checkpoints" / "resume.pt" for r in runs], proc)
@@ -385,8 +385,8 @@ def test_ctrl_c_stops_every_trial_resumably_and_the_same_command_continues_them(
     for run in runs:
         assert trial_state(run) == DONE
         resumed = _resumed_at(run)
-        assert len(resumed) == 1 and 1000 <= resumed[0] < 5000, resumed
-        assert _evals(run) == [2000, 4000, 5000]
+        assert len(resumed) == 1 and 1000 <= resumed[0] < 12000, resumed
+        assert _evals(run) == [2000, 4000, 6000, 8000, 10000, 12000]
 
 
 def test_eval_cells_are_eval_py_command_lines_one_per_checkpoint_planner_direction_seed(tmp_path, capsys):

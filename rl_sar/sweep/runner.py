@@ -33,9 +33,10 @@ DONE, UNTESTED, RESUME, FRESH = "done", "untested", "resume", "fresh"
 TRAIN_LOG, EVAL_LOG = "train.log", "eval.log"
 TEST_FILE = "test.jsonl"
 SNAPSHOT_GLOB = "step_*.pt"
-# train.py exits 130 after SIGINT/SIGTERM with a resume checkpoint written; a Python child that had no
-# handler dies of the signal itself (a negative return code).
-INTERRUPTED = {130, -signal.SIGINT, -signal.SIGTERM}
+# train.py exits 128 + the signal's number (130 for SIGINT, 143 for SIGTERM, 129 for SIGHUP) after writing
+# a resume checkpoint; a Python child that had no handler dies of the signal itself (a negative code).
+INTERRUPTED = {128 + s for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)} | \
+              {-s for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
 _PR_SET_PDEATHSIG = 1
 POLL_S = 0.2
 
