@@ -54,8 +54,11 @@ def check_shapes(q_state: dict, obs_dim: int, n_actions: int, source: str = "che
                          f"but the env has observation size {obs_dim} and {n_actions} actions")
 
 
-def save_atomic(obj: Any, path: str | os.PathLike) -> None:
-    """torch.save to a temp file in the same directory, then rename: a kill never leaves half a file."""
+def save_atomic(obj: Any, path: str | os.PathLike, keep_previous: bool = False) -> None:
+    """torch.save to a temp file in the same directory, then rename: a kill never leaves half a file.
+
+    ``keep_previous``: the file it replaces moves to :func:`previous_path` (after the new one is whole).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
@@ -64,6 +67,8 @@ def save_atomic(obj: Any, path: str | os.PathLike) -> None:
             torch.save(obj, fh)
             fh.flush()
             os.fsync(fh.fileno())
+        if keep_previous and path.exists():
+            os.replace(path, previous_path(path))
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -127,21 +132,7 @@ def save_keeping_previous(obj: Any, path: str | os.PathLike) -> None:
     aside, so at every moment at least one of the two is complete; and if the newest is damaged
     later (a disk that filled up, a copy cut short), the one before it is still there.
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            torch.save(obj, fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        if path.exists():
-            os.replace(path, previous_path(path))
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    save_atomic(obj, path, keep_previous=True)
 
 
 def load_checkpoint_or_previous(path: str | os.PathLike) -> tuple[dict[str, Any], Path, Optional[str]]:
