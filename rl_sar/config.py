@@ -155,8 +155,8 @@ class DQNConfig:
     """Hidden layer widths of the MLP Q-network (paper: 2x64), units."""
     learning_rate: float = 5e-5
     """Adam step size alpha (the paper's 6.2 uses 2e-4, which was measured here to drift after 50k steps), 1."""
-    learning_rate_end: Optional[float] = None
-    """Step size reached at the run's last step by a linear decay from learning_rate (None: constant), 1."""
+    learning_rate_end: Optional[float] = 1e-5
+    """Step size reached at the run's last step by a linear decay from learning_rate over --total-steps (none: constant learning_rate), 1."""
     gamma: float = 0.99
     """Discount factor (paper 6.2), 1."""
     buffer_size: int = 200_000

@@ -52,28 +52,30 @@ class SAREnv(gym.Env):
     "Arenas").
 
     ## Action Space
-    ``Discrete(7)`` (``action_set="xyz7"``, the paper's 6.2): 0 hover, 1 +X
+    ``Discrete(5)`` by default (``action_set="xy5"``): 0 hover, 1 +X (east),
+    2 -X, 3 +Y (north), 4 -Y. ``action_set="xyz7"`` (``--preset paper``) is the
+    paper's 6.2 set, ``Discrete(7)``: 0 hover, 1 +X
     (east), 2 -X, 3 +Y (north), 4 -Y, 5 +Z, 6 -Z, as world-frame velocity
     commands of ``speed_mps`` (default 3.0) held for ``action_repeat``
     (default 24) physics steps at ``physics_hz`` (default 240.0), i.e. 0.1 s
     and 0.3 m a step, less than the goal's 1 m diameter, so the goal cannot be
     jumped over (success is also tested on the whole flown segment). Z moves
     stay inside ``altitude_band_m`` (default 1.0-2.0): a Z action at the
-    band's edge leaves the altitude unchanged. ``action_set="xy5"`` is the same
-    without +-Z (0-4): every obstacle lies below or above the band, so altitude
-    moves change nothing the drone can touch or see. ``action_set="body9"`` gives
+    band's edge leaves the altitude unchanged. xy5 is xyz7 without +-Z: every
+    obstacle lies below or above the band, so altitude moves change nothing the
+    drone can touch or see. ``action_set="body9"`` gives
     ``Discrete(9)`` (section 2.3): forward, back, right, left, up, down in the
     body frame, yaw+, yaw- at ``yaw_rate_dps``, hover.
 
     ## Observation Space
-    ``Box(n_rays + 2,)`` float32, 38 by default: ``n_rays`` (default 36) LiDAR
+    ``Box(n_rays + 2 + n_actions,)`` float32, 43 by default: ``n_rays`` (default 36) LiDAR
     ranges / ``lidar_range_m`` (default 2.0) in [0, 1] (1.0: nothing in range;
     planar rays at the drone's height, one ``rayTestBatch``), the goal distance
     / ``distance_scale_m`` (default 10.0) clipped to [0, 1], and the relative
     bearing to the goal / pi in [-1, 1] (relative to the body's heading; with xyz7 the
-    body never turns, so it is the world-frame bearing, 0 = east). With
-    ``previous_action`` (default False) the one-hot previous action follows (all
-    zeros after a reset): ``Box(n_rays + 2 + n_actions,)``. The rest of
+    body never turns, so it is the world-frame bearing, 0 = east), then the
+    previous action one-hot (all zeros after a reset) while ``previous_action``
+    is true (the default; false: the paper's ``Box(n_rays + 2,)``). The rest of
     the paper's state s_t (2.2) is in ``info``: ``position`` p_t,
     ``orientation`` o_t (quaternion), ``direction_vector`` D_t (unit vector to
     the goal), ``lidar`` (raw ranges, m), ``goal`` w_t and ``distance`` d_t.
