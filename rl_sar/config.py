@@ -85,7 +85,7 @@ class EnvConfig:
     step_penalty: float = -0.3
     """Reward added on every step (<= 0), a departure from paper 2.4: a time cost that keeps hovering, the no-op Z moves and back-and-forth loops below progress (README, "Choices"), reward."""
     terminate_on_goal: bool = True
-    """End the episode when the goal is reached (training); the mission controller turns this off and moves the goal on."""
+    """End the episode when the goal is reached (training); missions run with it off (rl_sar.evaluation.mission_env_config), and the mission controller moves the goal on."""
     max_episode_steps: Optional[int] = None
     """Step limit, steps; None takes the registration's max_episode_steps."""
     camera_width: int = 320
