@@ -279,9 +279,9 @@ def main(argv: list[str] | None = None) -> int:
     for mode, s in summary.items():
         for impl in (x for x in learners if x in OURS and "sb3" in learners):
             ratio = s[f"speed_ratio_{impl}_over_sb3"]
-            verdict = "meets" if ratio >= 1.5 else "MISSES"
+            verdict = "meets" if ratio >= 2.5 else "MISSES"
             quality = ">=" if s[impl]["success_mean"] >= s["sb3"]["success_mean"] else "<"
-            print(f"{mode}: {impl} is {ratio:.2f}x SB3's speed ({verdict} the 1.5x target); "
+            print(f"{mode}: {impl} is {ratio:.2f}x SB3's speed ({verdict} the 2.5x target); "
                   f"success {s[impl]['success_mean']:.2f} {quality} SB3's {s['sb3']['success_mean']:.2f} "
                   f"at {args.steps} steps")
         if "speed_ratio_ours_over_old" in s:
