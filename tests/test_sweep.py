@@ -259,8 +259,11 @@ def _sweep_cmd(root: Path, name: str, total_steps: int) -> list[str]:
 def _start(cmd: list[str], marker: str) -> subprocess.Popen:
     env = {**os.environ, "RL_SAR_SWEEP_TEST": marker, "PYTHONPATH": str(ROOT)}
     env.pop("RAY_ADDRESS", None)
+    # SIGINT at its default in the child: a test run started in the background (nohup, `&`, some CI
+    # runners) inherits it ignored, and Python then never raises KeyboardInterrupt, as intended there.
     return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            start_new_session=True)
+                            start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
 
 
 def _wait_for(paths: list[Path], proc: subprocess.Popen, timeout: float = 120) -> None:

@@ -119,14 +119,21 @@ def _run(kind: str, cfg: SweepConfig, sweep_dir: Path, trials: list, specs: list
     from rl_sar.sweep.scheduler import ray_session
 
     fn = runner.run_train_trial if kind == "train" else runner.run_eval_cell
+    previous = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     signal.signal(signal.SIGTERM, _interrupt)  # `kill PID` stops the sweep as Ctrl-C does
     try:
         with ray_session(cfg) as ray:
+            # Installed after ray.init, so that Ctrl-C reaches this loop whatever handler Ray set or
+            # the parent process left (a sweep started in the background inherits SIGINT ignored).
+            signal.signal(signal.SIGINT, _interrupt)
             results = run_tasks(ray, fn, todo, cfg, _progress)
     except KeyboardInterrupt:
         print(f"interrupted: the trials were stopped and keep their resume checkpoints; "
               f"run the same command again to continue them", file=sys.stderr, flush=True)
         return EXIT_INTERRUPTED
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
     failed = [r for r in results if r["status"] == "failed"]
     stopped = [r for r in results if r["status"] == "interrupted"]
     print(f"finished {len(results) - len(failed) - len(stopped)} of {len(results)}"
