@@ -1,4 +1,4 @@
-"""``python train.py``: train the DQN (paper section 6.2's configuration by default)."""
+"""``python train.py``: train the DQN (this project's measured configuration by default; ``--preset paper``)."""
 
 from __future__ import annotations
 
@@ -18,10 +18,11 @@ from rl_sar.interrupts import Interrupted, StopSignals, exit_code
 DESCRIPTION = """\
 Train the DQN pilot of the search-and-rescue drone: 4 simulated arenas stepped together,
 epsilon-greedy exploration, a replay buffer, a greedy evaluation on held-out arenas every
---eval-freq steps. Every option has a default (the paper's configuration).
+--eval-freq steps, and best.pt and final.pt flown on a held-out test set at the end. Every option
+has a default (this project's measured configuration; --preset paper for the paper's).
 
-A run directory receives config.json, eval.jsonl, TensorBoard curves (tensorboard --logdir runs)
-and checkpoints/ (best.pt, final.pt, resume.pt). Ctrl-C saves a resume checkpoint at the
+A run directory receives config.json, eval.jsonl, test.jsonl, TensorBoard curves (tensorboard
+--logdir runs) and checkpoints/ (best.pt, final.pt, resume.pt, a snapshot per evaluation). Ctrl-C saves a resume checkpoint at the
 current step; continue with: python train.py --resume --run-dir DIR
 """
 
