@@ -135,6 +135,13 @@ class DQNAgent:
                 explicit_grad.clip_grad_norm(self._flat_grad, cfg.max_grad_norm)
         return loss, q_sa
 
+    @property
+    def learning_rate(self) -> float:
+        """The Adam step size the next update uses."""
+        if self.config.update == "explicit":
+            return self.optimizer.lr
+        return self.optimizer.param_groups[0]["lr"]
+
     def set_learning_rate(self, lr: float) -> None:
         """The Adam step size of the next updates (a learning-rate schedule calls this)."""
         if self.config.update == "explicit":

@@ -171,15 +171,19 @@ def load_policy(path: str | os.PathLike, obs_dim: int | None = None, n_actions: 
     q_state = ck.get("q_net")
     if not isinstance(q_state, dict):
         raise ValueError(f"checkpoint {path} holds no Q-network (no q_net state dict)")
-    ck_obs, ck_act, hidden = network_shapes(q_state)
     if obs_dim is not None and n_actions is not None:
         check_shapes(q_state, obs_dim, n_actions, source=f"checkpoint {path}")
-    net = QNetwork(ck_obs, ck_act, hidden)
     try:
-        net.load_state_dict(q_state)
+        return network_from_state(q_state)
     except RuntimeError as exc:  # torch lists every mismatched tensor; the first line says enough
         raise ValueError(f"checkpoint {path}: its q_net does not fit a QNetwork "
                          f"({str(exc).strip().splitlines()[-1].strip()})") from None
+
+
+def network_from_state(q_state: dict) -> QNetwork:
+    """A frozen QNetwork of the shapes a state dict holds, with its weights."""
+    net = QNetwork(*network_shapes(q_state))
+    net.load_state_dict(q_state)
     net.eval()
     net.requires_grad_(False)
     return net

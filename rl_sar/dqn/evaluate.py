@@ -40,8 +40,8 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 
 from rl_sar.config import MAX_EPISODE_STEPS, EnvConfig
-from rl_sar.dqn.checkpoint import checkpoint_env_config, load_checkpoint
-from rl_sar.dqn.network import NumpyGreedyPolicy, QNetwork
+from rl_sar.dqn.checkpoint import checkpoint_env_config, load_checkpoint, network_from_state
+from rl_sar.dqn.network import NumpyGreedyPolicy
 from rl_sar.env.vector import make_env
 
 logger = logging.getLogger(__name__)
@@ -177,12 +177,7 @@ def wilson_interval(successes: int, n: int, z: float = 1.959964) -> tuple[float,
 # --------------------------------------------------------------------------------------------------
 
 def greedy_policy(q_state: dict) -> Policy:
-    from rl_sar.dqn.checkpoint import network_shapes
-
-    obs_dim, n_actions, hidden = network_shapes(q_state)
-    net = QNetwork(obs_dim, n_actions, hidden)
-    net.load_state_dict(q_state)
-    return NumpyGreedyPolicy(net)
+    return NumpyGreedyPolicy(network_from_state(q_state))
 
 
 def test_checkpoints(paths: dict[str, str | os.PathLike], episodes: int = TEST_EPISODES,

@@ -325,8 +325,7 @@ class Trainer:
     def _log(self, writer, bar, epsilon: float) -> None:
         fps = (self.step - self._step_start) / max(1e-9, time.perf_counter() - self._t_start)
         writer.add_scalar("train/epsilon", epsilon, self.step)
-        writer.add_scalar("train/learning_rate", self.agent.optimizer.lr if self.dqn_config.update == "explicit"
-                          else self.agent.optimizer.param_groups[0]["lr"], self.step)
+        writer.add_scalar("train/learning_rate", self.agent.learning_rate, self.step)
         writer.add_scalar("time/fps", fps, self.step)
         if self._losses:
             writer.add_scalar("train/loss", float(np.mean(self._losses)), self.step)

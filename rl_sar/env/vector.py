@@ -59,6 +59,13 @@ class KeepInfo(gym.Wrapper):
         return obs, reward, terminated, truncated, self._filter(info)
 
 
+def make_kept_env(config: EnvConfig | None, max_episode_steps: int | None,
+                  info_keys: Sequence[str] | None) -> gym.Env:
+    """One env of a vector env: ``make_env``, passing on only ``info_keys`` when given."""
+    env = make_env(config, max_episode_steps)
+    return env if info_keys is None else KeepInfo(env, info_keys)
+
+
 def make_vector_env(
     n: int,
     config: EnvConfig | None = None,
@@ -84,9 +91,6 @@ def make_vector_env(
     if mode == "worker":
         from rl_sar.env.worker_vector import WorkerVectorEnv
         return WorkerVectorEnv(n, config, max_episode_steps, info_keys, n_workers=n_workers)
-    if info_keys is None:
-        fns = [lambda: make_env(config, max_episode_steps) for _ in range(n)]
-    else:
-        fns = [lambda: KeepInfo(make_env(config, max_episode_steps), info_keys) for _ in range(n)]
+    fns = [lambda: make_kept_env(config, max_episode_steps, info_keys) for _ in range(n)]
     cls = SyncVectorEnv if mode == "sync" else AsyncVectorEnv
     return cls(fns, autoreset_mode=AutoresetMode.SAME_STEP)

@@ -33,10 +33,9 @@ from rl_sar.env.sar_env import observation_size
 
 
 def _make_envs(config: Optional[EnvConfig], max_episode_steps: Optional[int], info_keys, count: int):
-    from rl_sar.env.vector import KeepInfo, make_env
+    from rl_sar.env.vector import make_kept_env
 
-    envs = [make_env(config, max_episode_steps) for _ in range(count)]
-    return [KeepInfo(e, info_keys) for e in envs] if info_keys is not None else envs
+    return [make_kept_env(config, max_episode_steps, info_keys) for _ in range(count)]
 
 
 def _worker(conn, lo: int, count: int, config, max_episode_steps, info_keys, shared: dict,
