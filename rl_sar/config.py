@@ -183,6 +183,12 @@ class DQNConfig:
     """Steps of reward summed before bootstrapping: y = sum_k gamma^k r_{t+k} + gamma^n max Q^-(s_{t+n}) (1: the paper's one-step target), steps."""
     double_dqn: bool = False
     """Pick a' with the online network and score it with the target network (van Hasselt 2016)."""
+    prioritized_replay: bool = False
+    """Replay transitions in proportion to |TD error|^alpha, with importance weights (Schaul et al. 2016), instead of uniformly."""
+    priority_alpha: float = 0.6
+    """alpha of prioritized replay's P(i) = p_i^alpha / sum_k p_k^alpha (0: uniform), 1."""
+    priority_beta: float = 0.4
+    """beta of prioritized replay's importance weights (N P(i))^-beta at step 0, annealed linearly to 1 at the run's last step, 1."""
     max_grad_norm: float = 10.0
     """Clip the gradient norm to this value (0: no clipping, as the paper; 10 as SB3), 1."""
     update: Literal["explicit", "autograd"] = "explicit"
@@ -207,6 +213,10 @@ class DQNConfig:
             raise ValueError(f"eps_decay must be >= 0, got {self.eps_decay}")
         if self.max_grad_norm < 0:
             raise ValueError(f"max_grad_norm must be >= 0, got {self.max_grad_norm}")
+        if not self.priority_alpha >= 0:
+            raise ValueError(f"priority_alpha must be >= 0, got {self.priority_alpha}")
+        if not 0.0 <= self.priority_beta <= 1.0:
+            raise ValueError(f"priority_beta must lie in [0, 1], got {self.priority_beta}")
 
 
 @dataclass(frozen=True)

@@ -87,7 +87,7 @@ def test_double_dqn_target_scores_the_online_argmax_with_the_target_net():
 
 def test_loss_is_the_mean_squared_td_error():
     agent = _hand_agent(gamma=GAMMA, loss="mse")
-    loss, q_sa = agent.loss(_batch())
+    loss, q_sa, _ = agent.loss(_batch())
     np.testing.assert_allclose(q_sa.detach().numpy(), Q_SA, rtol=1e-6)
     expected = np.mean((np.array(Y_DQN) - np.array(Q_SA)) ** 2)
     assert loss.item() == pytest.approx(expected, rel=1e-6)
@@ -95,7 +95,7 @@ def test_loss_is_the_mean_squared_td_error():
 
 def test_huber_loss_option_is_quadratic_inside_one_and_linear_outside():
     agent = _hand_agent(gamma=GAMMA, loss="huber")
-    loss, _ = agent.loss(_batch())
+    loss, _, _ = agent.loss(_batch())
     d = np.abs(np.array(Y_DQN) - np.array(Q_SA))
     huber = np.where(d < 1.0, 0.5 * d ** 2, d - 0.5)
     assert loss.item() == pytest.approx(huber.mean(), rel=1e-6)
@@ -265,7 +265,7 @@ def test_replay_buffer_state_dict_round_trip():
     for name in ("obs", "next_obs", "actions", "rewards", "terminated"):
         np.testing.assert_array_equal(getattr(other, name), getattr(buf, name))
     a, b = buf.sample(32), other.sample(32)
-    assert all(torch.equal(x, y) for x, y in zip(a, b))
+    assert all(torch.equal(x, y) for x, y in zip(a, b) if x is not None)
     with pytest.raises(ValueError, match="capacity 8"):
         ReplayBuffer(9, 3, np.random.default_rng(0)).load_state_dict(state)
 

@@ -44,9 +44,9 @@ def test_explicit_gradient_equals_autograd_on_random_batches(loss, double_dqn, h
     for _ in range(3):
         batch = buf.sample(128)
         ref.optimizer.zero_grad()
-        loss_ref, q_ref = ref.loss(batch)
+        loss_ref, q_ref, _ = ref.loss(batch)
         loss_ref.backward()
-        loss_fast, q_fast = fast._explicit_gradients(batch)
+        loss_fast, q_fast, _ = fast._explicit_gradients(batch)
         assert float(loss_fast) == pytest.approx(float(loss_ref.detach()), rel=1e-6)
         np.testing.assert_allclose(q_fast.numpy(), q_ref.detach().numpy(), rtol=1e-6, atol=1e-6)
         ref_grad = torch.cat([p.grad.reshape(-1) for p in ref.q_net.parameters()])

@@ -85,8 +85,9 @@ class DQNAgent:
             return self.config.gamma
         return torch.pow(self.config.gamma, batch.n_steps)
 
-    def loss(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
-        """L(theta) = E[huber(y - Q_theta(s, a))] (SB3's loss, the default), or E[(y - Q_theta(s, a))^2] (paper 4.2).
+    def loss(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(L, Q_theta(s, a), y): L(theta) = E[huber(y - Q_theta(s, a))] (SB3's loss, the default), or
+        E[(y - Q_theta(s, a))^2] (paper 4.2); each term times its importance weight under prioritized replay.
 
         The one departure from the paper's squared error: with it the greedy policy was measured to
         learn worse here (README, "Choices"); ``loss="mse"`` restores it.
@@ -94,27 +95,34 @@ class DQNAgent:
         y = self.td_target(batch)
         q_sa = self.q_net(batch.obs).gather(1, batch.actions.unsqueeze(1)).squeeze(1)
         if self.config.loss == "mse":
-            loss = F.mse_loss(q_sa, y)
+            per_transition = F.mse_loss(q_sa, y, reduction="none")
         else:
-            loss = F.smooth_l1_loss(q_sa, y)
-        return loss, q_sa
+            per_transition = F.smooth_l1_loss(q_sa, y, reduction="none")
+        if batch.weights is not None:  # prioritized replay's importance weights
+            per_transition = batch.weights * per_transition
+        return per_transition.mean(), q_sa, y
 
-    def update(self, batch: Batch) -> dict[str, float]:
-        """One step theta <- theta - alpha * grad L(theta) (paper 4.3, with Adam)."""
+    def update(self, batch: Batch) -> dict[str, Any]:
+        """One step theta <- theta - alpha * grad L(theta) (paper 4.3, with Adam).
+
+        Returns the loss and mean Q (floats, for the logs) and ``td_errors``, y - Q_theta(s, a) before
+        the step (numpy, for prioritized replay's priorities).
+        """
         if self.config.update == "explicit":
-            loss, q_sa = self._explicit_gradients(batch)
+            loss, q_sa, y = self._explicit_gradients(batch)
             self.optimizer.step(self._flat_grad)
         else:
-            loss, q_sa = self.loss(batch)
+            loss, q_sa, y = self.loss(batch)
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             if self.config.max_grad_norm > 0:
                 torch.nn.utils.clip_grad_norm_(self._params, self.config.max_grad_norm)
             self.optimizer.step()
         self.gradient_steps += 1
-        return {"loss": float(loss.detach()), "q_mean": float(q_sa.detach().mean())}
+        q_sa = q_sa.detach()
+        return {"loss": float(loss.detach()), "q_mean": float(q_sa.mean()), "td_errors": (y - q_sa).numpy()}
 
-    def _explicit_gradients(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+    def _explicit_gradients(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """The same gradient as :meth:`loss` + ``backward()`` + clipping, by hand (explicit_grad.py)."""
         cfg = self.config
         with torch.no_grad():
@@ -128,12 +136,12 @@ class DQNAgent:
             acts = explicit_grad.forward(self._layers, batch.obs)
             a = batch.actions.unsqueeze(1)
             q_sa = acts[-1].gather(1, a).squeeze(1)
-            loss, grad_q_sa = explicit_grad.td_loss_grad(q_sa, y, cfg.loss)
+            loss, grad_q_sa = explicit_grad.td_loss_grad(q_sa, y, cfg.loss, batch.weights)
             grad_q = torch.zeros_like(acts[-1]).scatter_(1, a, grad_q_sa.unsqueeze(1))
             explicit_grad.backward(self._layers, acts, grad_q, out=self._grad_views)
             if cfg.max_grad_norm > 0:
                 explicit_grad.clip_grad_norm(self._flat_grad, cfg.max_grad_norm)
-        return loss, q_sa
+        return loss, q_sa, y
 
     @property
     def learning_rate(self) -> float:

@@ -92,15 +92,20 @@ def views_like(network: torch.nn.Module, flat: torch.Tensor) -> list[tuple[torch
     return views
 
 
-def td_loss_grad(q_sa: torch.Tensor, y: torch.Tensor, loss: str) -> tuple[torch.Tensor, torch.Tensor]:
-    """(L, dL/dq_sa) of the mean TD loss over the batch: Huber (delta 1) or squared error."""
+def td_loss_grad(q_sa: torch.Tensor, y: torch.Tensor, loss: str,
+                 weights: torch.Tensor | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+    """(L, dL/dq_sa) of the mean TD loss over the batch, L = mean_i w_i l(q_i - y_i) with l Huber (delta 1)
+    or squared error, and w_i = 1 unless importance weights are given."""
     d = q_sa - y
     n = d.numel()
     if loss == "mse":
-        return d.square().mean(), d.mul(2.0 / n)
-    a = d.abs()
-    value = torch.where(a < 1.0, 0.5 * d.square(), a - 0.5).mean()
-    return value, d.clamp(-1.0, 1.0).div_(n)
+        per, grad = d.square(), d.mul(2.0 / n)
+    else:
+        a = d.abs()
+        per, grad = torch.where(a < 1.0, 0.5 * d.square(), a - 0.5), d.clamp(-1.0, 1.0).div_(n)
+    if weights is None:
+        return per.mean(), grad
+    return (weights * per).mean(), grad.mul_(weights)
 
 
 def clip_grad_norm(flat_grad: torch.Tensor, max_norm: float) -> torch.Tensor:

@@ -25,6 +25,10 @@ class Batch(NamedTuple):
     terminated: torch.Tensor
     n_steps: Optional[torch.Tensor] = None
     """Env steps each transition spans (None: all one), for the discount gamma ** n_steps."""
+    weights: Optional[torch.Tensor] = None
+    """Importance-sampling weight of each transition's loss (None: all one; prioritized replay sets them)."""
+    indices: Optional[np.ndarray] = None
+    """Buffer slots the transitions came from (prioritized replay updates their priorities)."""
 
 
 class ReplayBuffer:

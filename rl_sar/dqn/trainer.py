@@ -34,6 +34,7 @@ from rl_sar.dqn.checkpoint import (CHECKPOINT_FORMAT, load_checkpoint_or_previou
                                    save_keeping_previous, set_rng_state)
 from rl_sar.dqn.evaluate import TRAIN_SEED_LIMIT, evaluate_policy, format_row, snapshot_name, test_run
 from rl_sar.dqn.n_step import NStepCollector
+from rl_sar.dqn.prioritized_replay import PrioritizedReplayBuffer
 from rl_sar.dqn.replay_buffer import ReplayBuffer
 from rl_sar.dqn.schedules import exponential_epsilon, linear_learning_rate
 from rl_sar.env.vector import make_env, make_vector_env
@@ -93,7 +94,11 @@ class Trainer:
         obs_dim = int(np.prod(self.vec.single_observation_space.shape))
         n_actions = int(self.vec.single_action_space.n)
         self.agent = DQNAgent(obs_dim, n_actions, dqn_config, self.agent_rng, device=train_config.device)
-        self.buffer = ReplayBuffer(dqn_config.buffer_size, obs_dim, self.buffer_rng)
+        if dqn_config.prioritized_replay:
+            self.buffer = PrioritizedReplayBuffer(dqn_config.buffer_size, obs_dim, self.buffer_rng,
+                                                  alpha=dqn_config.priority_alpha)
+        else:
+            self.buffer = ReplayBuffer(dqn_config.buffer_size, obs_dim, self.buffer_rng)
         # One env per validation arena: each is built once, not at every evaluation.
         self.eval_envs = [make_env(env_config, MAX_EPISODE_STEPS) for _ in range(train_config.eval_arenas)]
         self.step = 0
@@ -317,8 +322,16 @@ class Trainer:
         d = self.dqn_config
         if after < d.learning_starts:
             return
+        prioritized = isinstance(self.buffer, PrioritizedReplayBuffer)
         for _ in range((after // d.train_freq - before // d.train_freq) * d.gradient_steps):
-            stats = self.agent.update(self.buffer.sample(d.batch_size))
+            if prioritized:
+                # beta anneals to 1 (unbiased updates) by the end of the run, as Schaul et al. 2016
+                beta = d.priority_beta + (1.0 - d.priority_beta) * min(1.0, before / self.cfg.total_steps)
+                batch = self.buffer.sample(d.batch_size, beta)
+                stats = self.agent.update(batch)
+                self.buffer.update_priorities(batch.indices, stats["td_errors"])
+            else:
+                stats = self.agent.update(self.buffer.sample(d.batch_size))
             self._losses.append(stats["loss"])
             self._q_means.append(stats["q_mean"])
 
