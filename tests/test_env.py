@@ -134,6 +134,26 @@ def test_same_seed_same_rollout_different_seed_different_arena():
             env.close()
 
 
+
+def test_a_lidar_only_env_flies_exactly_as_one_with_the_camera():
+    """camera=False drops the renderer and the visual shapes; rays, contacts and so rollouts stay the same."""
+    cfg = dataclasses.replace(EnvConfig(), arena_every=3, max_episode_steps=40)  # the dense default arena
+    a, b = SAREnv(cfg), SAREnv(cfg, camera=False)
+    try:
+        ra, rb = rollout(a, seed=5), rollout(b, seed=5)
+        assert same(ra, rb)
+        assert any(len(r) > 2 and r[-1].get("termination_reason") == "collision" for r in ra), \
+            "the rollout should include collisions"
+        with pytest.raises(RuntimeError, match="camera=False"):
+            b.camera_frame()
+        b.reset(options={"victims": [tuple(b.world.sample_free(np.random.default_rng(0), 0.5)[0])]})
+        b.reset()  # removes the victims of a client that draws nothing
+    finally:
+        a.close()
+        b.close()
+    with pytest.raises(ValueError, match="camera=False"):
+        SAREnv(cfg, render_mode="rgb_array", camera=False)
+
 # --- LiDAR ---------------------------------------------------------------------------------------
 
 

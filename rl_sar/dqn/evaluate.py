@@ -101,7 +101,7 @@ def evaluate_policies(policies: dict[str, Policy], env_config: EnvConfig, episod
     """:func:`evaluate_policy` for several policies at once: each arena is built once and flown by all."""
     own_env = env is None and envs is None
     if own_env:
-        env = make_env(env_config, MAX_EPISODE_STEPS)
+        env = make_env(env_config, MAX_EPISODE_STEPS, camera=False)
     n_actions = (env or envs[0]).action_space.n
     results = {name: {"returns": [], "lengths": [], "reasons": collections.Counter(),
                       "actions": np.zeros(n_actions, dtype=np.int64)} for name in policies}

@@ -90,7 +90,8 @@ class Trainer:
         self.buffer_rng = np.random.default_rng(seeds[1])
         torch.manual_seed(train_config.seed)
         self.vec = make_vector_env(train_config.n_envs, env_config, mode=train_config.vector_mode,
-                                   max_episode_steps=MAX_EPISODE_STEPS, info_keys=("termination_reason",))
+                                   max_episode_steps=MAX_EPISODE_STEPS, info_keys=("termination_reason",),
+                                   camera=False)  # LiDAR only: arenas build 15x faster without the renderer
         obs_dim = int(np.prod(self.vec.single_observation_space.shape))
         n_actions = int(self.vec.single_action_space.n)
         self.agent = DQNAgent(obs_dim, n_actions, dqn_config, self.agent_rng, device=train_config.device)
@@ -100,7 +101,8 @@ class Trainer:
         else:
             self.buffer = ReplayBuffer(dqn_config.buffer_size, obs_dim, self.buffer_rng)
         # One env per validation arena: each is built once, not at every evaluation.
-        self.eval_envs = [make_env(env_config, MAX_EPISODE_STEPS) for _ in range(train_config.eval_arenas)]
+        self.eval_envs = [make_env(env_config, MAX_EPISODE_STEPS, camera=False)
+                          for _ in range(train_config.eval_arenas)]
         self.step = 0
         self.episodes = 0
         self.best: dict[str, Any] | None = None

@@ -8,6 +8,14 @@ against 38 us with one body per shape, and a ``stepSimulation`` 6 us against 219
 kinematic: it is placed with ``resetBasePositionAndOrientation`` and contacts
 are found with one ``performCollisionDetection``; gravity and dynamics play no
 part, so ``stepSimulation`` is never needed.
+
+A client that never renders (``renderer=False``: training and evaluation, which
+use only the LiDAR) unloads PyBullet's built-in TinyRenderer plugin and creates
+no visual shapes. The plugin otherwise makes a render mesh for every new shape
+and follows every move of the drone: measured on a 2-core CPU, an arena's
+build took 13 ms without it against about 190 ms with it, and an env step about
+a fifth less. Rays and contacts do not depend on it (a test checks that both
+kinds of client give the same observations).
 """
 
 from __future__ import annotations
@@ -41,10 +49,13 @@ def _yaw_quat(yaw: float, lying: bool = False) -> list[float]:
 class Simulator:
     """One PyBullet client holding an arena, its victims and the drone."""
 
-    def __init__(self, drone_radius: float, drone_mass: float, gui: bool = False) -> None:
+    def __init__(self, drone_radius: float, drone_mass: float, gui: bool = False, renderer: bool = True) -> None:
+        if gui and not renderer:
+            raise ValueError("the GUI needs the renderer: gui=True with renderer=False")
         self.drone_radius = drone_radius
         self.drone_mass = drone_mass
         self.gui = gui
+        self.renderer = renderer
         if gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
             # PyBullet's GUI calls exit() when it finds no X server, killing the whole process (pybullet 3.2.7).
             raise RuntimeError("render_mode='human' needs a display: DISPLAY is not set")
@@ -53,6 +64,12 @@ class Simulator:
             raise RuntimeError("could not connect to PyBullet" + (" GUI (is there a display?)" if gui else ""))
         if gui:
             p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=self.client)
+        if not renderer:
+            # loadPlugin of an already-registered plugin returns its id; unloading it stays in force
+            # across resetSimulation.
+            plugin = p.loadPlugin("tinyRendererPlugin", physicsClientId=self.client)
+            if plugin >= 0:
+                p.unloadPlugin(plugin, physicsClientId=self.client)
         self.drone: int = -1
         self.victims: list[int] = []
         self.world: World | None = None
@@ -76,8 +93,10 @@ class Simulator:
         for group in _spatial_groups(world.obstacles, GROUP_CELL_M, MAX_SHAPES_PER_BODY):
             self._create_group(group)
         col = p.createCollisionShape(p.GEOM_SPHERE, radius=self.drone_radius, physicsClientId=cid)
-        vis = p.createVisualShape(p.GEOM_SPHERE, radius=self.drone_radius, rgbaColor=DRONE_COLOUR,
-                                  physicsClientId=cid)
+        vis = -1
+        if self.renderer:
+            vis = p.createVisualShape(p.GEOM_SPHERE, radius=self.drone_radius, rgbaColor=DRONE_COLOUR,
+                                      physicsClientId=cid)
         self.drone = p.createMultiBody(self.drone_mass, col, vis, [0, 0, 1.5], physicsClientId=cid)
         # A kinematic body should not be moved by the solver: no gravity, no damping work.
         p.changeDynamics(self.drone, -1, linearDamping=0, angularDamping=0, physicsClientId=cid)
@@ -90,8 +109,7 @@ class Simulator:
     def _create_group(self, shapes: Sequence[Obstacle]) -> int:
         """One static compound body of up to 16 primitive shapes.
 
-        Every shape is drawn; only those that ``collides`` get a collision shape
-        (curved collision shapes cost about 0.4 ms each to create).
+        Every shape is drawn (when the client renders); only those that ``collides`` get a collision shape.
         """
         cid = self.client
 
@@ -109,10 +127,14 @@ class Simulator:
             col = p.createCollisionShapeArray(
                 **arrays(solid), collisionFramePositions=[list(ob.position) for ob in solid],
                 collisionFrameOrientations=[_yaw_quat(ob.yaw, ob.lying) for ob in solid], physicsClientId=cid)
-        vis = p.createVisualShapeArray(
-            **arrays(shapes), rgbaColors=[list(ob.colour) for ob in shapes],
-            visualFramePositions=[list(ob.position) for ob in shapes],
-            visualFrameOrientations=[_yaw_quat(ob.yaw, ob.lying) for ob in shapes], physicsClientId=cid)
+        vis = -1
+        if self.renderer:
+            vis = p.createVisualShapeArray(
+                **arrays(shapes), rgbaColors=[list(ob.colour) for ob in shapes],
+                visualFramePositions=[list(ob.position) for ob in shapes],
+                visualFrameOrientations=[_yaw_quat(ob.yaw, ob.lying) for ob in shapes], physicsClientId=cid)
+        if col < 0 and vis < 0:
+            return -1  # nothing to collide with and nothing to draw
         return p.createMultiBody(0, col, vis, [0, 0, 0], physicsClientId=cid)
 
     def _label_walls(self, world: World) -> None:
@@ -123,7 +145,8 @@ class Simulator:
     def set_victims(self, positions_xy: Sequence[Sequence[float]]) -> list[int]:
         """Remove the current victims and stand new magenta cylinders at ``positions_xy``."""
         for body in self.victims:
-            p.removeBody(body, physicsClientId=self.client)
+            if body >= 0:
+                p.removeBody(body, physicsClientId=self.client)
         self.victims = [self._create_group([victim_obstacle(xy)]) for xy in positions_xy]
         return self.victims
 

@@ -25,13 +25,16 @@ from rl_sar.config import MAX_EPISODE_STEPS, EnvConfig
 from rl_sar.env.sar_env import SAREnv
 
 
-def make_env(config: EnvConfig | None = None, max_episode_steps: int | None = None) -> SAREnv:
-    """One bare ``SAREnv`` (no wrappers): the step limit is enforced by the env itself."""
+def make_env(config: EnvConfig | None = None, max_episode_steps: int | None = None, camera: bool = True) -> SAREnv:
+    """One bare ``SAREnv`` (no wrappers): the step limit is enforced by the env itself.
+
+    ``camera=False``: a LiDAR-only env, much cheaper to build arenas in (see :class:`SAREnv`).
+    """
     cfg = config or EnvConfig()
     if cfg.max_episode_steps is None:
         import dataclasses
         cfg = dataclasses.replace(cfg, max_episode_steps=max_episode_steps or MAX_EPISODE_STEPS)
-    return SAREnv(cfg)
+    return SAREnv(cfg, camera=camera)
 
 
 class KeepInfo(gym.Wrapper):
@@ -60,9 +63,9 @@ class KeepInfo(gym.Wrapper):
 
 
 def make_kept_env(config: EnvConfig | None, max_episode_steps: int | None,
-                  info_keys: Sequence[str] | None) -> gym.Env:
+                  info_keys: Sequence[str] | None, camera: bool = True) -> gym.Env:
     """One env of a vector env: ``make_env``, passing on only ``info_keys`` when given."""
-    env = make_env(config, max_episode_steps)
+    env = make_env(config, max_episode_steps, camera)
     return env if info_keys is None else KeepInfo(env, info_keys)
 
 
@@ -73,6 +76,7 @@ def make_vector_env(
     max_episode_steps: int | None = None,
     info_keys: Sequence[str] | None = None,
     n_workers: int = 1,
+    camera: bool = True,
 ) -> gym.vector.VectorEnv:
     """``n`` independent envs with ``AutoresetMode.SAME_STEP``.
 
@@ -82,7 +86,7 @@ def make_vector_env(
     ``mode``: ``sync`` (gymnasium's SyncVectorEnv, all in this process), ``worker``
     (:class:`~rl_sar.env.worker_vector.WorkerVectorEnv`: the envs in ``n_workers``
     processes, observations in shared memory) or ``async`` (gymnasium's AsyncVectorEnv,
-    one process per env).
+    one process per env). ``camera=False``: LiDAR-only envs (the trainer's; see :class:`SAREnv`).
     """
     if n <= 0:
         raise ValueError(f"n must be > 0, got {n}")
@@ -90,7 +94,7 @@ def make_vector_env(
         raise ValueError(f"mode must be 'sync', 'worker' or 'async', got {mode!r}")
     if mode == "worker":
         from rl_sar.env.worker_vector import WorkerVectorEnv
-        return WorkerVectorEnv(n, config, max_episode_steps, info_keys, n_workers=n_workers)
-    fns = [lambda: make_kept_env(config, max_episode_steps, info_keys) for _ in range(n)]
+        return WorkerVectorEnv(n, config, max_episode_steps, info_keys, n_workers=n_workers, camera=camera)
+    fns = [lambda: make_kept_env(config, max_episode_steps, info_keys, camera) for _ in range(n)]
     cls = SyncVectorEnv if mode == "sync" else AsyncVectorEnv
     return cls(fns, autoreset_mode=AutoresetMode.SAME_STEP)

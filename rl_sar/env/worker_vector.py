@@ -32,13 +32,14 @@ from rl_sar.config import EnvConfig
 from rl_sar.env.sar_env import observation_size
 
 
-def _make_envs(config: Optional[EnvConfig], max_episode_steps: Optional[int], info_keys, count: int):
+def _make_envs(config: Optional[EnvConfig], max_episode_steps: Optional[int], info_keys, count: int,
+               camera: bool):
     from rl_sar.env.vector import make_kept_env
 
-    return [make_kept_env(config, max_episode_steps, info_keys) for _ in range(count)]
+    return [make_kept_env(config, max_episode_steps, info_keys, camera) for _ in range(count)]
 
 
-def _worker(conn, lo: int, count: int, config, max_episode_steps, info_keys, shared: dict,
+def _worker(conn, lo: int, count: int, config, max_episode_steps, info_keys, camera: bool, shared: dict,
             parent_ends: list) -> None:
     """One worker: envs ``lo .. lo + count - 1`` of the vector, stepped in a plain loop."""
     for signum in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):  # the main process handles stops for all
@@ -49,7 +50,7 @@ def _worker(conn, lo: int, count: int, config, max_episode_steps, info_keys, sha
         end.close()
     parent_pid = os.getppid()
     try:
-        envs = _make_envs(config, max_episode_steps, info_keys, count)
+        envs = _make_envs(config, max_episode_steps, info_keys, count, camera)
         conn.send(("ready", (envs[0].observation_space, envs[0].action_space)))
     except Exception:  # the main process re-raises it with this traceback
         conn.send(("error", traceback.format_exc()))
@@ -105,13 +106,13 @@ class WorkerVectorEnv(VectorEnv):
     """``n`` ``SAREnv``s in ``n_workers`` worker processes; ``AutoresetMode.SAME_STEP``.
 
     ``vec.reset(seed=s)`` gives sub-env i the seed s + i, as ``SyncVectorEnv`` does.
-    ``info_keys``: keep only these keys of each env's info (all when None).
+    ``info_keys``: keep only these keys of each env's info (all when None); ``camera=False``: LiDAR-only envs.
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(self, n: int, config: Optional[EnvConfig] = None, max_episode_steps: Optional[int] = None,
-                 info_keys: Optional[Sequence[str]] = None, n_workers: int = 1) -> None:
+                 info_keys: Optional[Sequence[str]] = None, n_workers: int = 1, camera: bool = True) -> None:
         if n <= 0:
             raise ValueError(f"n must be > 0, got {n}")
         if not 0 < n_workers <= n:
@@ -141,7 +142,7 @@ class WorkerVectorEnv(VectorEnv):
                 parent, child = ctx.Pipe()
                 proc = ctx.Process(target=_worker, args=(child, lo, count, config, max_episode_steps,
                                                          None if info_keys is None else tuple(info_keys),
-                                                         self._raw, [*self._conns, parent]), daemon=True)
+                                                         camera, self._raw, [*self._conns, parent]), daemon=True)
                 proc.start()
                 child.close()
                 self._conns.append(parent)
