@@ -143,7 +143,8 @@ def run_sb3(env_cfg: EnvConfig, dqn: DQNConfig, n_envs: int, steps: int, seed: i
 
     loss, max_grad_norm = MODES[mode]
     sb3_freq, sb3_grad = sb3_train_schedule(dqn.train_freq, dqn.gradient_steps, n_envs)
-    vec = DummyVecEnv([lambda: Monitor(make_env(env_cfg, MAX_EPISODE_STEPS)) for _ in range(n_envs)])
+    # the LiDAR-only env, as our trainer steps: both sides fly the same env
+    vec = DummyVecEnv([lambda: Monitor(make_env(env_cfg, MAX_EPISODE_STEPS, camera=False)) for _ in range(n_envs)])
     model = make_sb3_class()(
         "MlpPolicy", vec, learning_rate=dqn.learning_rate, buffer_size=dqn.buffer_size,
         learning_starts=dqn.learning_starts, batch_size=dqn.batch_size, gamma=dqn.gamma, tau=1.0,

@@ -4,21 +4,22 @@ A benchmark, not a test. Every case runs once per rep, reps interleaved (so a bu
 machine spreads over all cases); the table shows medians with (min-max) over reps.
 
 Cases
-- ``env``: one bare ``SAREnv`` as training builds it (``make_env``: default EnvConfig, 200-step limit),
-  random actions, resets and arena builds included. Also shown: the same run excluding the time spent
-  building arenas, and excluding every reset (step() alone).
-- ``vec sync/worker/async N``: ``make_vector_env(N, mode)`` (SAME_STEP autoreset), random actions; env
+- ``env``: one bare ``SAREnv`` as training builds it (``make_env(camera=False)``: default EnvConfig,
+  200-step limit, LiDAR only, no renderer), random actions, resets and arena builds included. Also
+  shown: the same run excluding the time spent building arenas, and excluding every reset (step()
+  alone); and ``env with camera``, the mission env (``make_env()``: the renderer and visual shapes).
+- ``vec sync/worker/async N``: ``make_vector_env(N, mode, camera=False)`` (SAME_STEP autoreset), random actions; env
   steps/s counts every sub-env's step. ``worker`` is the trainer's default (all N envs in one worker
   process, ``n_workers=1``); ``vec worker N, 2 workers`` splits them over two (``n_workers=2``). Here
   ``vec.step`` waits for every step, so a worker's round trip is all cost; in training the learner's
   gradient steps run during it (``bench/train_profile.py`` measures that).
   ``training infos``: the vector env as the trainer builds it (infos cut down to termination_reason),
   ``worker`` (today's trainer) and ``sync`` (the trainer before the worker mode).
-- ``floor``: the simulator alone in the same arena: move the drone's sphere with
-  ``resetBasePositionAndOrientation`` and cast 36 rays with one ``rayTestBatch`` (inputs prepared in
-  advance), from free points of the arena. No env can be faster than this.
+- ``floor``: the simulator alone in the same arena (a client without the renderer, as training's):
+  move the drone's sphere with ``resetBasePositionAndOrientation`` and cast 36 rays with one
+  ``rayTestBatch`` (inputs prepared in advance), from free points of the arena. No env can be faster.
 - camera frames/s (320x240 and 160x120, ER_TINY_RENDERER) and the arena build time (generate_world +
-  Simulator.build) in default arenas.
+  Simulator.build, with and without the renderer) in default arenas.
 
 Targets: one env >= 0.7 x floor (aim 0.8); the training vector env (4 envs) >= 1.0 x one env per step.
 
@@ -171,26 +172,30 @@ def main(argv: list[str] | None = None) -> None:
     rng = np.random.default_rng(args.seed)
     t_setup = time.perf_counter()
 
-    # One env, with its arena builds timed from the inside.
-    env = make_env(cfg)
-    build_stats = EnvRun()
-    original_build = env._build_arena
+    # One env as training builds it (LiDAR only) and one with the camera, arena builds timed from the inside.
+    def timed_env(camera: bool) -> tuple:
+        env, stats = make_env(cfg, camera=camera), EnvRun()
+        original_build = env._build_arena
 
-    def timed_build(arena_seed: int) -> None:
-        t0 = time.perf_counter()
-        original_build(arena_seed)
-        build_stats.build_s += time.perf_counter() - t0
-        build_stats.builds += 1
+        def timed_build(arena_seed: int) -> None:
+            t0 = time.perf_counter()
+            original_build(arena_seed)
+            stats.build_s += time.perf_counter() - t0
+            stats.builds += 1
 
-    env._build_arena = timed_build
-    env.reset(seed=args.seed)
+        env._build_arena = timed_build
+        env.reset(seed=args.seed)
+        return env, stats
+
+    env, build_stats = timed_env(camera=False)
+    camera_env, camera_build_stats = timed_env(camera=True)
     env_actions = rng.integers(0, env.action_space.n, size=100_000)
 
     modes = ["sync"] + ([] if args.no_worker else ["worker"]) + ([] if args.no_async else ["async"])
     vecs = {}  # case name -> (vector env, its random actions)
 
     def add_vec(name: str, n: int, **kwargs) -> None:
-        vec = make_vector_env(n, config=cfg, **kwargs)
+        vec = make_vector_env(n, config=cfg, camera=False, **kwargs)
         vec.reset(seed=args.seed + 1000 * n)
         vecs[name] = (vec, rng.integers(0, env.action_space.n, size=(20_000, n)))
 
@@ -205,18 +210,21 @@ def main(argv: list[str] | None = None) -> None:
     for mode in training_modes:
         add_vec(f"vec {mode} 4 training infos", 4, mode=mode, info_keys=("termination_reason",))
 
-    # The floor: a bare simulator holding the same arena as the env's first one.
-    floor_sim = Simulator(cfg.drone_radius_m, cfg.drone_mass_kg)
+    # The floor: a bare simulator without the renderer holding the same arena as the env's first one.
+    floor_sim = Simulator(cfg.drone_radius_m, cfg.drone_mass_kg, renderer=False)
     floor_sim.build(env.world)
     poses = floor_poses(env.world, cfg, rng)
 
-    # Cameras on the floor simulator's client (same arena), at free points looking in random directions.
+    # Cameras on a rendering client holding the same arena, at free points looking in random directions.
+    camera_sim = Simulator(cfg.drone_radius_m, cfg.drone_mass_kg)
+    camera_sim.build(env.world)
     cam_poses = [(np.array(pos), float(rng.uniform(-math.pi, math.pi))) for pos, _, _ in poses[:64]]
     cameras = {
-        f"{w}x{h}": Camera(floor_sim.client, w, h, cfg.camera_fov_deg, cfg.camera_far_m, cfg.drone_radius_m + 0.05)
+        f"{w}x{h}": Camera(camera_sim.client, w, h, cfg.camera_fov_deg, cfg.camera_far_m, cfg.drone_radius_m + 0.05)
         for w, h in ((cfg.camera_width, cfg.camera_height), (160, 120))
     }
-    build_sim = Simulator(cfg.drone_radius_m, cfg.drone_mass_kg)
+    build_sims = {"Simulator.build ms, LiDAR only": Simulator(cfg.drone_radius_m, cfg.drone_mass_kg, renderer=False),
+                  "Simulator.build ms, with renderer": Simulator(cfg.drone_radius_m, cfg.drone_mass_kg)}
     setup_s = time.perf_counter() - t_setup
 
     res = Results()
@@ -227,6 +235,8 @@ def main(argv: list[str] | None = None) -> None:
         res.add("env", run.steps / run.seconds)
         res.add("env excl. arena builds", run.steps / (run.seconds - run.build_s))
         res.add("env step() alone (excl. all resets)", run.steps / (run.seconds - run.reset_s))
+        camera_run = time_single_env(camera_env, env_actions, args.seconds, camera_build_stats)
+        res.add("env with camera", camera_run.steps / camera_run.seconds)
         res.add("floor", time_floor(floor_sim.client, floor_sim.drone, poses, args.seconds))
         for name, (vec, actions) in vecs.items():
             res.add(name, time_vector_env(vec, actions, args.seconds))
@@ -235,11 +245,11 @@ def main(argv: list[str] | None = None) -> None:
         seed = args.seed + 10_000 + rep
         t0 = time.perf_counter()
         world = generate_world(cfg, np.random.default_rng(seed), seed=seed)
-        t1 = time.perf_counter()
-        build_sim.build(world)
-        t2 = time.perf_counter()
-        res.add("generate_world ms", (t1 - t0) * 1e3)
-        res.add("Simulator.build ms", (t2 - t1) * 1e3)
+        res.add("generate_world ms", (time.perf_counter() - t0) * 1e3)
+        for name, sim in build_sims.items():
+            t1 = time.perf_counter()
+            sim.build(world)
+            res.add(name, (time.perf_counter() - t1) * 1e3)
         print(f"rep {rep + 1}/{args.reps}: env {res.rows['env'][-1]:,.0f} steps/s, "
               f"floor {res.rows['floor'][-1]:,.0f}", file=sys.stderr, flush=True)
 
@@ -251,7 +261,7 @@ def main(argv: list[str] | None = None) -> None:
           f"setup {setup_s:.1f} s\n")
     print("| case | steps/s | us/step | vs one env |")
     print("|---|---|---|---|")
-    order = ["env", "env excl. arena builds", "env step() alone (excl. all resets)", "floor"]
+    order = ["env", "env excl. arena builds", "env step() alone (excl. all resets)", "env with camera", "floor"]
     order += list(vecs)
     for name in order:
         med = res.median(name)
@@ -261,7 +271,7 @@ def main(argv: list[str] | None = None) -> None:
     print("|---|---|")
     for name in cameras:
         print(f"| camera {name}, frames/s | {fmt(res.rows[f'camera {name}'], 1)} |")
-    for name in ("generate_world ms", "Simulator.build ms"):
+    for name in ("generate_world ms", *build_sims):
         print(f"| {name} | {fmt(res.rows[name], 1)} |")
     build_ms = statistics.median([r.build_s / r.builds * 1e3 for r in single_runs if r.builds] or [math.nan])
     reset_ms = statistics.median([(r.reset_s - r.build_s) / r.resets * 1e3 for r in single_runs if r.resets]
@@ -271,7 +281,7 @@ def main(argv: list[str] | None = None) -> None:
     print(f"| one env: reset without a build, ms | {reset_ms:.2f} |")
     print(f"| one env: arena build inside reset, ms (every {cfg.arena_every} episodes) | {build_ms:.0f} |")
     print()
-    print(f"one env / floor = {one_env / floor:.2f} (target >= 0.5); "
+    print(f"one env / floor = {one_env / floor:.2f} (target >= 0.7); "
           f"excl. arena builds {res.median('env excl. arena builds') / floor:.2f}; "
           f"step() alone {res.median('env step() alone (excl. all resets)') / floor:.2f}")
     print(f"vec sync 4 / one env = {res.median('vec sync 4') / one_env:.2f} per env step with full infos, "
@@ -284,9 +294,8 @@ def main(argv: list[str] | None = None) -> None:
 
     for vec, _ in vecs.values():
         vec.close()
-    env.close()
-    floor_sim.close()
-    build_sim.close()
+    for e in (env, camera_env, floor_sim, camera_sim, *build_sims.values()):
+        e.close()
 
 
 if __name__ == "__main__":
