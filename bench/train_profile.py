@@ -15,7 +15,12 @@ Trainers (``--trainers``):
 * ``new``: ``update="explicit"`` (the hand-written step, ``rl_sar/dqn/explicit_grad.py``) with
   ``vector_mode="worker"`` (the envs in a forked worker process that steps while the learner learns):
   today's defaults;
-* ``explicit-sync`` and ``autograd-worker``: the two changes one at a time, to split the speed-up.
+* ``explicit-sync`` and ``autograd-worker``: the first two changes one at a time, to split the speed-up;
+* ``worker-renderer``: ``new`` with the envs the trainer stepped before it made them LiDAR-only
+  (``SAREnv(camera=False)``: no renderer plugin, no visual shapes), the third change.
+
+``old`` and ``worker-renderer`` build their envs with the renderer by handing the trainer's env
+factories ``camera=True`` (here only).
 
 Rows:
 
@@ -65,11 +70,12 @@ from rl_sar.config import DQNConfig, EnvConfig, TrainConfig  # noqa: E402
 from rl_sar.dqn.trainer import Trainer  # noqa: E402
 
 TRAINERS = {
-    # name: (DQNConfig.update, TrainConfig.vector_mode, label)
-    "old": ("autograd", "sync", "old: autograd + sync"),
-    "new": ("explicit", "worker", "new: explicit + worker"),
-    "explicit-sync": ("explicit", "sync", "explicit + sync"),
-    "autograd-worker": ("autograd", "worker", "autograd + worker"),
+    # name: (DQNConfig.update, TrainConfig.vector_mode, envs with the renderer?, label)
+    "old": ("autograd", "sync", True, "old: autograd + sync"),
+    "new": ("explicit", "worker", False, "new: explicit + worker + LiDAR-only envs"),
+    "explicit-sync": ("explicit", "sync", False, "explicit + sync"),
+    "autograd-worker": ("autograd", "worker", False, "autograd + worker"),
+    "worker-renderer": ("explicit", "worker", True, "explicit + worker, envs with the renderer"),
 }
 ROWS = ("env stepping", "action selection", "replay sampling", "gradient steps", "target syncs", "replay storing",
         "TensorBoard logs", "validation", "checkpoints", "test set")
@@ -125,11 +131,19 @@ def worker_cpu(trainer: Trainer) -> float | None:
 
 def profile_run(name: str, env_cfg: EnvConfig, dqn: DQNConfig, train: TrainConfig, run_dir: Path) -> dict:
     """One training run of trainer ``name``, its wall time split by :class:`Profile`; seconds, unscaled."""
-    update, mode, _ = TRAINERS[name]
+    update, mode, renderer, _ = TRAINERS[name]
     dqn = dataclasses.replace(dqn, update=update)
     train = dataclasses.replace(train, vector_mode=mode)
+    factories = {f: getattr(trainer_module, f) for f in ("make_env", "make_vector_env")}
+    if renderer:
+        for f, fn in factories.items():
+            setattr(trainer_module, f, functools.partial(lambda fn, *a, **k: fn(*a, **{**k, "camera": True}), fn))
     t0 = time.perf_counter()
-    trainer = Trainer(env_cfg, dqn, train, run_dir)
+    try:
+        trainer = Trainer(env_cfg, dqn, train, run_dir)
+    finally:
+        for f, fn in factories.items():
+            setattr(trainer_module, f, fn)
     setup_s = time.perf_counter() - t0
     prof = Profile()
     vec_methods = ("step_async", "step_wait") if mode in ("worker", "async") else ("step",)
@@ -239,7 +253,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"torch {torch.__version__}, python {platform.python_version()}, {os.cpu_count()} CPUs, load average "
           f"{os.getloadavg()[0]:.2f} at the end (shared machine?)\n")
     totals = {n: per_million(n, lambda r: r["wall"]) for n in names}
-    print("| s / 1M transitions (% of wall) | " + " | ".join(TRAINERS[n][2] for n in names) + " |"
+    print("| s / 1M transitions (% of wall) | " + " | ".join(TRAINERS[n][3] for n in names) + " |"
           + (f" {names[0]} / {names[1]} (> 1: {names[1]} faster) |" if len(names) > 1 else ""))
     print("|---|" + "---|" * (len(names) + (len(names) > 1)))
 
@@ -273,7 +287,7 @@ def main(argv: list[str] | None = None) -> int:
         print("the worker's own stepping time could not be read (no /proc): it is hidden by the overlap")
     print()
     for n in names[1:]:
-        print(f"{TRAINERS[n][2]} is {totals[names[0]] / totals[n]:.2f}x the speed of {TRAINERS[names[0]][2]} "
+        print(f"{TRAINERS[n][3]} is {totals[names[0]] / totals[n]:.2f}x the speed of {TRAINERS[names[0]][3]} "
               f"({totals[names[0]]:,.0f} s against {totals[n]:,.0f} s per 1M transitions; "
               f"{1e6 / totals[n]:,.0f} against {1e6 / totals[names[0]]:,.0f} transitions/s)")
     return 0
