@@ -183,6 +183,8 @@ class DQNConfig:
     """Steps of reward summed before bootstrapping: y = sum_k gamma^k r_{t+k} + gamma^n max Q^-(s_{t+n}) (1: the paper's one-step target), steps."""
     double_dqn: bool = False
     """Pick a' with the online network and score it with the target network (van Hasselt 2016)."""
+    advantage_learning: float = 0.0
+    """alpha of advantage learning (Bellemare et al. 2016): the target loses alpha * (max_b Q^-(s, b) - Q^-(s, a)), widening the gap between the best action and the others (0: plain Q-learning), 1."""
     prioritized_replay: bool = False
     """Replay transitions in proportion to |TD error|^alpha, with importance weights (Schaul et al. 2016), instead of uniformly."""
     priority_alpha: float = 0.6
@@ -213,6 +215,8 @@ class DQNConfig:
             raise ValueError(f"eps_decay must be >= 0, got {self.eps_decay}")
         if self.max_grad_norm < 0:
             raise ValueError(f"max_grad_norm must be >= 0, got {self.max_grad_norm}")
+        if not 0.0 <= self.advantage_learning < 1.0:
+            raise ValueError(f"advantage_learning must lie in [0, 1), got {self.advantage_learning}")
         if not self.priority_alpha >= 0:
             raise ValueError(f"priority_alpha must be >= 0, got {self.priority_alpha}")
         if not 0.0 <= self.priority_beta <= 1.0:

@@ -85,6 +85,20 @@ def test_double_dqn_target_scores_the_online_argmax_with_the_target_net():
     assert not np.allclose(expected, Y_DQN)
 
 
+@pytest.mark.parametrize("update", ["explicit", "autograd"])
+def test_advantage_learning_target_subtracts_alpha_times_the_action_gap(update):
+    agent = _hand_agent(gamma=GAMMA, advantage_learning=0.4, update=update)
+    batch = _batch()._replace(actions=torch.tensor([1, 0, 2, 1]))
+    # Q^-(s) rows: [1, 0, 0.5] / [0, 2, 1.5] / [0.5, 0.5, 0.5] / [3, 1, 3.5]; gaps max - Q^-(s, a): 1, 2, 0, 2.5
+    expected = np.array(Y_DQN) - 0.4 * np.array([1.0, 2.0, 0.0, 2.5])
+    np.testing.assert_allclose(agent.td_target(batch).numpy(), expected, rtol=1e-6)
+    # the update (explicit or autograd) regresses on the same target: td = y - Q(s, a), Q(s) = [2 h0, -h1, 0.25]
+    q_sa = np.array([0.0, 0.0, 0.25, -1.0])
+    np.testing.assert_allclose(agent.update(batch)["td_errors"], expected - q_sa, rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="advantage_learning"):
+        DQNConfig(advantage_learning=1.0)
+
+
 def test_loss_is_the_mean_squared_td_error():
     agent = _hand_agent(gamma=GAMMA, loss="mse")
     loss, q_sa, _ = agent.loss(_batch())

@@ -68,7 +68,8 @@ class DQNAgent:
     # --- learning (4.2-4.3) --------------------------------------------------------------------------
 
     def td_target(self, batch: Batch) -> torch.Tensor:
-        """y = r + gamma^n * (1 - terminated) * max_a' Q_theta^-(s', a')  (paper 4.2; n = 1 unless n-step)."""
+        """y = r + gamma^n * (1 - terminated) * max_a' Q_theta^-(s', a')  (paper 4.2; n = 1 unless n-step),
+        minus the advantage-learning term when that option is on (:meth:`action_gap_term`)."""
         discount = self.discount(batch)
         with torch.no_grad():
             if self.config.double_dqn:
@@ -77,7 +78,21 @@ class DQNAgent:
                 next_q = self.target_net(batch.next_obs).gather(1, next_a).squeeze(1)
             else:
                 next_q = self.target_net(batch.next_obs).max(dim=1).values
-            return batch.rewards + discount * (1.0 - batch.terminated) * next_q
+            y = batch.rewards + discount * (1.0 - batch.terminated) * next_q
+            if self.config.advantage_learning > 0:
+                y = y - self.action_gap_term(self.target_net(batch.obs), batch.actions)
+            return y
+
+    def action_gap_term(self, target_q_s: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """alpha * (max_b Q_theta^-(s, b) - Q_theta^-(s, a)): advantage learning (Bellemare et al. 2016).
+
+        Subtracted from the target, it pushes every action that is not the best one further below it,
+        by alpha times its gap: the fixed point keeps the best action's value and widens the action gap,
+        so small errors in Q flip the greedy choice less often (a policy that dithers between two
+        nearly equal actions flies back and forth). alpha = 0 is plain Q-learning.
+        """
+        q_sa = target_q_s.gather(1, actions.unsqueeze(1)).squeeze(1)
+        return self.config.advantage_learning * (target_q_s.amax(dim=1) - q_sa)
 
     def discount(self, batch: Batch):
         """gamma ** n for each transition of n env steps (Sutton and Barto 7.1); gamma when all are one step."""
@@ -133,6 +148,8 @@ class DQNAgent:
             else:
                 next_best = next_q.amax(dim=1)
             y = batch.rewards + self.discount(batch) * (1.0 - batch.terminated) * next_best
+            if cfg.advantage_learning > 0:
+                y = y - self.action_gap_term(explicit_grad.q_values(self._target_layers, batch.obs), batch.actions)
             acts = explicit_grad.forward(self._layers, batch.obs)
             a = batch.actions.unsqueeze(1)
             q_sa = acts[-1].gather(1, a).squeeze(1)
