@@ -12,7 +12,8 @@ Learners (``--learners``), all in the same run, each timed against SB3's:
   (the envs step in a forked worker process while the learner takes its gradient steps, so it uses
   two cores where SB3 uses one);
 * ``old`` -- the trainer before that speed work: ``update="autograd"`` (torch autograd, fused torch
-  Adam) with ``vector_mode="sync"`` (gymnasium's SyncVectorEnv: one process, one core);
+  Adam) with ``vector_mode="sync"`` (gymnasium's SyncVectorEnv: one process, one core), on today's
+  LiDAR-only envs (``SAREnv(camera=False)``, as every learner here);
 * ``sb3`` -- Stable-Baselines3's DQN on a DummyVecEnv (one process).
 
 Both learners train on the same env (``make_env`` with the same ``EnvConfig``,
