@@ -68,6 +68,8 @@ class EnvConfig:
     """Range of start-to-goal distances drawn by a reset without options, m."""
     spawn_clearance_m: float = 0.5
     """Free space required around the drone's surface at a drawn start or goal, m."""
+    goal_bearing: Literal["angle", "vector"] = "angle"
+    """How the observation gives the goal's direction: angle (the paper's relative bearing / pi, one value that jumps from +1 to -1 behind the drone) or vector (cos and sin of the bearing: the paper's direction vector D_t in the body frame, continuous all round)."""
     previous_action: bool = True
     """Append the previous action, one-hot (zeros after a reset), to the observation: a memoryless greedy policy can then tell A-B-A-B from a first A."""
     distance_scale_m: float = 10.0
@@ -101,6 +103,8 @@ class EnvConfig:
         _positive(self, "arena_size_m", "drone_radius_m", "speed_mps", "physics_hz",
                   "lidar_range_m", "goal_radius_m", "distance_scale_m", "camera_fov_deg", "camera_far_m")
         _positive_int(self, "action_repeat", "n_rays", "arena_every", "camera_width", "camera_height")
+        if self.goal_bearing not in ("angle", "vector"):
+            raise ValueError(f"goal_bearing must be 'angle' or 'vector', got {self.goal_bearing!r}")
         for name in ("n_trees", "n_buildings", "n_rocks", "n_logs", "n_artificial"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")

@@ -597,9 +597,11 @@ def test_an_old_format_checkpoint_keeps_the_observation_it_was_trained_on(tmp_pa
     from rl_sar.mission import MissionConfig
 
     # A checkpoint written before the previous-action option existed: its env_config lacks the field.
-    old_env = {k: v for k, v in to_dict(EnvConfig(action_set="xyz7")).items() if k != "previous_action"}
+    old_env = {k: v for k, v in to_dict(EnvConfig(action_set="xyz7")).items()
+               if k not in ("previous_action", "goal_bearing")}
     cfg = checkpoint_env_config(old_env)
     assert cfg.previous_action is False and EnvConfig().previous_action is True
+    assert cfg.goal_bearing == "angle"  # nor the bearing as a vector
     mission_cfg = mission_env_config(old_env, MissionConfig())
     env = SAREnv(dataclasses.replace(mission_cfg, obstacle_density=0.0))
     try:

@@ -23,7 +23,7 @@ from gymnasium.vector import AutoresetMode
 import rl_sar
 from rl_sar.config import EnvConfig
 from rl_sar.env.actions import BODY9_ACTIONS, XYZ7_ACTIONS
-from rl_sar.env.sar_env import SAREnv
+from rl_sar.env.sar_env import SAREnv, observation_size
 from rl_sar.env.sensors import CameraFrame
 from rl_sar.env.vector import make_vector_env
 from rl_sar.env.world import Obstacle, World
@@ -153,6 +153,32 @@ def test_a_lidar_only_env_flies_exactly_as_one_with_the_camera():
         b.close()
     with pytest.raises(ValueError, match="camera=False"):
         SAREnv(cfg, render_mode="rgb_array", camera=False)
+
+
+@pytest.mark.parametrize("goal, angle, vector", [((-3.0, 0.0), -1.0, (-1.0, 0.0)), ((0.0, 4.0), 0.5, (0.0, 1.0)),
+                                                 ((2.0, -2.0), -0.25, (math.sqrt(0.5), -math.sqrt(0.5)))])
+def test_goal_bearing_as_an_angle_or_as_a_vector(goal, angle, vector):
+    """The same goal: bearing / pi in one value, or (cos, sin) of the bearing in two; the rest is unchanged."""
+    base = EnvConfig(obstacle_density=0.0, arena_size_m=20.0)
+    a, v = SAREnv(base), SAREnv(dataclasses.replace(base, goal_bearing="vector"))
+    try:
+        n = base.n_rays
+        oa, _ = a.reset(options={"start": (0.0, 0.0), "goal": goal})
+        ov, _ = v.reset(options={"start": (0.0, 0.0), "goal": goal})
+        assert v.observation_space.shape == (a.observation_space.shape[0] + 1,) == (observation_size(v.config),)
+        assert oa[n + 1] == pytest.approx(angle, abs=1e-6)
+        np.testing.assert_allclose(ov[n + 1:n + 3], vector, atol=1e-6)
+        np.testing.assert_array_equal(oa[:n + 1], ov[:n + 1])  # LiDAR and distance
+        np.testing.assert_array_equal(oa[n + 2:], ov[n + 3:])  # previous action
+        oa, *_ = a.step(1)
+        ov, *_ = v.step(1)
+        np.testing.assert_array_equal(oa[n + 2:], ov[n + 3:])
+        assert ov[n + 3:].sum() == 1.0 and v.observation_space.contains(ov)
+    finally:
+        a.close()
+        v.close()
+    with pytest.raises(ValueError, match="goal_bearing"):
+        EnvConfig(goal_bearing="degrees")
 
 # --- LiDAR ---------------------------------------------------------------------------------------
 

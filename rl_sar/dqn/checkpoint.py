@@ -35,7 +35,7 @@ CHECKPOINT_FORMAT = "rl_sar.dqn/1"
 
 # EnvConfig fields added after the first checkpoints shipped, with the value those checkpoints
 # were trained with. Without this an old 38-d policy would be flown with a longer observation.
-LEGACY_ENV_FIELDS = {"previous_action": False}
+LEGACY_ENV_FIELDS = {"previous_action": False, "goal_bearing": "angle"}
 
 
 def network_shapes(q_state: dict[str, torch.Tensor]) -> tuple[int, int, tuple[int, ...]]:

@@ -26,8 +26,14 @@ TERMINATION_REASONS = ("success", "collision", "out_of_bounds", "timeout")
 
 
 def observation_size(config: EnvConfig) -> int:
-    """Length of the observation: LiDAR rays, goal distance, bearing, and the optional one-hot previous action."""
-    return config.n_rays + 2 + (len(ACTION_NAMES[config.action_set]) if config.previous_action else 0)
+    """Length of the observation: LiDAR rays, goal distance, bearing (one value, or two as a vector), and
+    the optional one-hot previous action."""
+    return (config.n_rays + 1 + _bearing_size(config)
+            + (len(ACTION_NAMES[config.action_set]) if config.previous_action else 0))
+
+
+def _bearing_size(config: EnvConfig) -> int:
+    return 2 if config.goal_bearing == "vector" else 1
 
 
 class SAREnv(gym.Env):
@@ -73,7 +79,8 @@ class SAREnv(gym.Env):
     planar rays at the drone's height, one ``rayTestBatch``), the goal distance
     / ``distance_scale_m`` (default 10.0) clipped to [0, 1], and the relative
     bearing to the goal / pi in [-1, 1] (relative to the body's heading; with xyz7 the
-    body never turns, so it is the world-frame bearing, 0 = east), then the
+    body never turns, so it is the world-frame bearing, 0 = east), or with
+    ``goal_bearing="vector"`` its cosine and sine (two values), then the
     previous action one-hot (all zeros after a reset) while ``previous_action``
     is true (the default; false: the paper's ``Box(n_rays + 2,)``). The rest of
     the paper's state s_t (2.2) is in ``info``: ``position`` p_t,
@@ -131,8 +138,10 @@ class SAREnv(gym.Env):
         n_actions = len(ACTION_NAMES[cfg.action_set])
         self.action_space = spaces.Discrete(n_actions)
         self._n_prev = n_actions if cfg.previous_action else 0
-        low = np.concatenate([np.zeros(cfg.n_rays + 1), [-1.0], np.zeros(self._n_prev)]).astype(np.float32)
-        high = np.ones(cfg.n_rays + 2 + self._n_prev, dtype=np.float32)
+        self._n_bearing = _bearing_size(cfg)
+        low = np.concatenate([np.zeros(cfg.n_rays + 1), -np.ones(self._n_bearing), np.zeros(self._n_prev)])
+        low = low.astype(np.float32)
+        high = np.ones(observation_size(cfg), dtype=np.float32)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.sim = Simulator(cfg.drone_radius_m, cfg.drone_mass_kg, gui=(render_mode == "human"), renderer=camera)
         self.lidar = Lidar(self.sim.client, cfg.n_rays, cfg.lidar_range_m, cfg.drone_radius_m + 0.01)
@@ -369,12 +378,16 @@ class SAREnv(gym.Env):
         delta = self._goal_delta()
         dist = math.sqrt(float(delta @ delta))
         bearing = _wrap(math.atan2(delta[1], delta[0]) - self._yaw)
-        obs = np.zeros(cfg.n_rays + 2 + self._n_prev, dtype=np.float32)
-        obs[:cfg.n_rays] = self._lidar / cfg.lidar_range_m
-        obs[cfg.n_rays] = min(dist / cfg.distance_scale_m, 1.0)
-        obs[cfg.n_rays + 1] = bearing / math.pi
+        n = cfg.n_rays
+        obs = np.zeros(n + 1 + self._n_bearing + self._n_prev, dtype=np.float32)
+        obs[:n] = self._lidar / cfg.lidar_range_m
+        obs[n] = min(dist / cfg.distance_scale_m, 1.0)
+        if self._n_bearing == 1:
+            obs[n + 1] = bearing / math.pi
+        else:
+            obs[n + 1], obs[n + 2] = math.cos(bearing), math.sin(bearing)
         if self._n_prev and self._prev_action >= 0:
-            obs[cfg.n_rays + 2 + self._prev_action] = 1.0
+            obs[n + 1 + self._n_bearing + self._prev_action] = 1.0
         return obs
 
     def _info(self) -> dict[str, Any]:
