@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
+from threadpoolctl import threadpool_limits
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -92,31 +93,33 @@ def phased_explicit_step(agent: DQNAgent, buffer: ReplayBuffer, batch_size: int,
     t0 = clock()
     batch = buffer.sample(batch_size)
     t1 = clock()
-    with torch.no_grad():  # as DQNAgent._explicit_gradients: one no_grad around all of it
-        next_q = explicit_grad.q_values(agent._target_layers, batch.next_obs)
-        if cfg.double_dqn:
-            next_a = explicit_grad.q_values(agent._layers, batch.next_obs).argmax(dim=1, keepdim=True)
-            next_best = next_q.gather(1, next_a).squeeze(1)
-        else:
-            next_best = next_q.amax(dim=1)
-        y = batch.rewards + agent.discount(batch) * (1.0 - batch.terminated) * next_best
-        t2 = clock()
-        acts = explicit_grad.forward(agent._layers, batch.obs)
-        a = batch.actions.unsqueeze(1)
-        q_sa = acts[-1].gather(1, a).squeeze(1)
-        loss, grad_q_sa = explicit_grad.td_loss_grad(q_sa, y, cfg.loss)
-        t3 = clock()
-        # no zero_grad: the backward pass overwrites the flat gradient (out=), it does not accumulate
-        grad_q = torch.zeros_like(acts[-1]).scatter_(1, a, grad_q_sa.unsqueeze(1))
-        explicit_grad.backward(agent._layers, acts, grad_q, out=agent._grad_views)
-        t4 = clock()
-        if cfg.max_grad_norm > 0:
-            explicit_grad.clip_grad_norm(agent._flat_grad, cfg.max_grad_norm)
-        t5 = clock()
+    # as DQNAgent._explicit_gradients: numpy on views of the batch and of the parameters
+    obs, next_obs = batch.obs.numpy(), batch.next_obs.numpy()
+    actions, rows = batch.actions.numpy(), np.arange(len(batch.actions))
+    next_q = explicit_grad.q_values(agent._target_layers, next_obs)
+    if cfg.double_dqn:
+        next_best = next_q[rows, explicit_grad.q_values(agent._layers, next_obs).argmax(axis=1)]
+    else:
+        next_best = next_q.max(axis=1)
+    discount = cfg.gamma if batch.n_steps is None else np.power(np.float32(cfg.gamma), batch.n_steps.numpy())
+    y = batch.rewards.numpy() + discount * (1.0 - batch.terminated.numpy()) * next_best
+    t2 = clock()
+    acts = explicit_grad.forward(agent._layers, obs)
+    q_sa = acts[-1][rows, actions]
+    loss, grad_q_sa = explicit_grad.td_loss_grad(q_sa, y, cfg.loss)
+    t3 = clock()
+    # no zero_grad: the backward pass overwrites the flat gradient (out=), it does not accumulate
+    grad_q = np.zeros_like(acts[-1])
+    grad_q[rows, actions] = grad_q_sa
+    explicit_grad.backward(agent._layers, acts, grad_q, out=agent._grad_views)
+    t4 = clock()
+    if cfg.max_grad_norm > 0:
+        explicit_grad.clip_grad_norm(agent._flat_grad, cfg.max_grad_norm)
+    t5 = clock()
     agent.optimizer.step(agent._flat_grad)
     t6 = clock()
     agent.gradient_steps += 1
-    _ = {"loss": float(loss.detach()), "q_mean": float(q_sa.detach().mean())}
+    _ = {"loss": loss, "q_mean": float(q_sa.mean()), "td_errors": y - q_sa}
     t7 = clock()
     for name, dt in (("sampling", t1 - t0), ("TD target (target forward)", t2 - t1), ("forward + loss", t3 - t2),
                      ("backward", t4 - t3), ("clip", t5 - t4), ("Adam", t6 - t5), ("loss, Q mean to floats", t7 - t6)):
@@ -196,7 +199,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--warmup", type=positive, default=200, help="untimed steps of each kind first")
     ap.add_argument("--buffer-size", type=positive, default=DQNConfig().buffer_size, help="transitions in the buffer")
     ap.add_argument("--batch-size", type=positive, default=DQNConfig().batch_size, help="transitions per step")
-    ap.add_argument("--threads", type=positive, default=1, help="torch threads (the trainer's default is 1)")
+    ap.add_argument("--threads", type=positive, default=1,
+                    help="torch and BLAS threads (the trainer's default is 1)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the buffer's contents, sampling and networks")
     ap.add_argument("--torch-profiler", action="store_true",
                     help="also print torch.profiler's operator table for --steps steps of each kind")
@@ -206,6 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.quick:
         args.reps, args.steps, args.warmup = 3, 50, 20
     torch.set_num_threads(args.threads)
+    threadpool_limits(args.threads, user_api="blas")  # numpy's matrix products, as the trainer limits them
 
     env_cfg, _ = preset_configs("paper") if args.obs == "paper" else (EnvConfig(), None)
     obs_dim, n_actions = observation_size(env_cfg), len(ACTION_NAMES[env_cfg.action_set])

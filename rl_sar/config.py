@@ -256,7 +256,7 @@ class TrainConfig:
     device: str = "cpu"
     """torch device of the networks."""
     torch_threads: int = 1
-    """torch intra-op threads (1 is fastest for a 2x64 MLP on a CPU), threads."""
+    """torch intra-op threads and numpy's BLAS threads (1 is fastest for a 2x64 MLP on a CPU), threads."""
     log_freq: int = 1_000
     """Write train/ and rollout/ scalars every this many transitions, transitions."""
     progress_bar: bool = True

@@ -136,7 +136,7 @@ class _FlatSGD:
         self.flat = flat
 
     def step(self, grad):
-        self.flat.sub_(grad)
+        self.flat -= grad
 
 
 @pytest.mark.parametrize("update", ["autograd", "explicit"])
@@ -147,7 +147,7 @@ def test_grad_norm_clipping_bounds_the_step(update):
         agent = _hand_agent(gamma=GAMMA, max_grad_norm=clip, loss="mse", update=update)
         # step = -gradient, readable
         agent.optimizer = (torch.optim.SGD(agent.q_net.parameters(), lr=1.0) if update == "autograd"
-                           else _FlatSGD(agent._flat))
+                           else _FlatSGD(agent._flat.numpy()))
         w0 = [p.detach().clone() for p in agent.q_net.parameters()]
         agent.update(batch)
         step = torch.cat([(p.detach() - w).flatten() for p, w in zip(agent.q_net.parameters(), w0)])
@@ -554,7 +554,7 @@ def test_n_step_td_target_discounts_by_gamma_to_the_n():
     ref.optimizer.zero_grad()
     ref.loss(batch)[0].backward()
     fast._explicit_gradients(batch)
-    np.testing.assert_allclose(fast._flat_grad.numpy(),
+    np.testing.assert_allclose(fast._flat_grad,
                                torch.cat([p.grad.reshape(-1) for p in ref.q_net.parameters()]).numpy(), rtol=1e-5)
 
 

@@ -47,11 +47,11 @@ def test_explicit_gradient_equals_autograd_on_random_batches(loss, double_dqn, h
         loss_ref, q_ref, _ = ref.loss(batch)
         loss_ref.backward()
         loss_fast, q_fast, _ = fast._explicit_gradients(batch)
-        assert float(loss_fast) == pytest.approx(float(loss_ref.detach()), rel=1e-6)
-        np.testing.assert_allclose(q_fast.numpy(), q_ref.detach().numpy(), rtol=1e-6, atol=1e-6)
+        assert loss_fast == pytest.approx(float(loss_ref.detach()), rel=1e-6)
+        np.testing.assert_allclose(q_fast, q_ref.detach().numpy(), rtol=1e-6, atol=1e-6)
         ref_grad = torch.cat([p.grad.reshape(-1) for p in ref.q_net.parameters()])
         scale = float(ref_grad.abs().max())
-        np.testing.assert_allclose(fast._flat_grad.numpy(), ref_grad.numpy(), rtol=1e-5, atol=1e-6 * scale)
+        np.testing.assert_allclose(fast._flat_grad, ref_grad.numpy(), rtol=1e-5, atol=1e-6 * scale)
 
 
 def test_explicit_clip_equals_torch_clip_grad_norm():
@@ -63,8 +63,8 @@ def test_explicit_clip_equals_torch_clip_grad_norm():
     fast._explicit_gradients(batch)
     ref_grad = torch.cat([p.grad.reshape(-1) for p in ref.q_net.parameters()])
     assert float(norm_ref) > 0.05  # the clip is active on this batch
-    assert float(fast._flat_grad.norm()) == pytest.approx(0.05, rel=1e-5)
-    np.testing.assert_allclose(fast._flat_grad.numpy(), ref_grad.numpy(), rtol=1e-5, atol=1e-8)
+    assert float(np.linalg.norm(fast._flat_grad)) == pytest.approx(0.05, rel=1e-5)
+    np.testing.assert_allclose(fast._flat_grad, ref_grad.numpy(), rtol=1e-5, atol=1e-8)
 
 
 def test_flat_adam_follows_torch_adam_step_by_step():
@@ -72,23 +72,23 @@ def test_flat_adam_follows_torch_adam_step_by_step():
     theta = torch.randn(50)
     ref = theta.clone().requires_grad_(True)
     opt = torch.optim.Adam([ref], lr=1e-2)
-    flat = theta.clone()
+    flat = theta.clone().numpy()
     adam = explicit_grad.FlatAdam(flat, lr=1e-2)
     for t in range(20):
         g = torch.randn(50) * (t + 1)
         ref.grad = g.clone()
         opt.step()
-        adam.step(g)
-        np.testing.assert_allclose(flat.numpy(), ref.detach().numpy(), rtol=1e-5, atol=1e-7)
+        adam.step(g.numpy())
+        np.testing.assert_allclose(flat, ref.detach().numpy(), rtol=1e-5, atol=1e-7)
 
 
 def test_flat_adam_first_step_by_hand():
     # t = 1: m = 0.1 g, v = 0.001 g^2, m_hat = g, v_hat = g^2, step = lr * g / (|g| + eps) = lr * sign(g)
-    p = torch.tensor([1.0, -2.0, 0.5])
+    p = np.array([1.0, -2.0, 0.5], dtype=np.float32)
     FlatAdam = explicit_grad.FlatAdam
     adam = FlatAdam(p, lr=0.1)
-    adam.step(torch.tensor([3.0, -0.5, 0.0]))
-    np.testing.assert_allclose(p.numpy(), [0.9, -1.9, 0.5], rtol=1e-6)
+    adam.step(np.array([3.0, -0.5, 0.0], dtype=np.float32))
+    np.testing.assert_allclose(p, [0.9, -1.9, 0.5], rtol=1e-6)
 
 
 def test_whole_explicit_updates_track_autograd_updates():

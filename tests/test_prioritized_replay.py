@@ -143,9 +143,9 @@ def test_weighted_explicit_gradient_equals_autograd():
     loss_ref, _, _ = ref.loss(batch)
     loss_ref.backward()
     loss_fast, _, _ = fast._explicit_gradients(batch)
-    assert float(loss_fast) == pytest.approx(float(loss_ref.detach()), rel=1e-6)
+    assert loss_fast == pytest.approx(float(loss_ref.detach()), rel=1e-6)
     ref_grad = torch.cat([p.grad.reshape(-1) for p in ref.q_net.parameters()])
-    np.testing.assert_allclose(fast._flat_grad.numpy(), ref_grad.numpy(), rtol=1e-5,
+    np.testing.assert_allclose(fast._flat_grad, ref_grad.numpy(), rtol=1e-5,
                                atol=1e-6 * float(ref_grad.abs().max()))
 
 

@@ -30,14 +30,16 @@ class DQNAgent:
         self._params = list(self.q_net.parameters())
         if config.update == "explicit":
             # The hand-written step (explicit_grad.py) keeps theta, theta^- and the gradient as flat vectors
-            # whose slices are the layers' weights: clip, Adam and the target copy are then one tensor each.
+            # whose slices are the layers' weights: clip, Adam and the target copy are then one array each.
+            # It computes in numpy, on views of the same memory as the torch parameters.
             self._flat = explicit_grad.flatten_parameters(self.q_net)
             self._flat_target = explicit_grad.flatten_parameters(self.target_net)
-            self._flat_grad = torch.zeros_like(self._flat)
-            self._grad_views = explicit_grad.views_like(self.q_net, self._flat_grad)
-            self._layers = explicit_grad.linear_layers(self.q_net)
-            self._target_layers = explicit_grad.linear_layers(self.target_net)
-            self.optimizer = explicit_grad.FlatAdam(self._flat, lr=config.learning_rate)
+            theta, theta_target = self._flat.numpy(), self._flat_target.numpy()
+            self._flat_grad = np.zeros_like(theta)
+            self._grad_views = explicit_grad.layer_views(self.q_net, self._flat_grad)
+            self._layers = explicit_grad.layer_views(self.q_net, theta)
+            self._target_layers = explicit_grad.layer_views(self.target_net, theta_target)
+            self.optimizer = explicit_grad.FlatAdam(theta, lr=config.learning_rate)
         else:
             # fused Adam runs the whole update in one kernel: measured about 3x cheaper on a CPU than the
             # per-tensor loop (182 us against 556 us a step for this network). Same algorithm.
@@ -127,37 +129,42 @@ class DQNAgent:
             loss, q_sa, y = self._explicit_gradients(batch)
             self.optimizer.step(self._flat_grad)
         else:
-            loss, q_sa, y = self.loss(batch)
+            loss_t, q_t, y_t = self.loss(batch)
             self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
+            loss_t.backward()
             if self.config.max_grad_norm > 0:
                 torch.nn.utils.clip_grad_norm_(self._params, self.config.max_grad_norm)
             self.optimizer.step()
+            loss, q_sa, y = float(loss_t.detach()), q_t.detach().cpu().numpy(), y_t.cpu().numpy()
         self.gradient_steps += 1
-        q_sa = q_sa.detach()
-        return {"loss": float(loss.detach()), "q_mean": float(q_sa.mean()), "td_errors": (y - q_sa).numpy()}
+        return {"loss": loss, "q_mean": float(q_sa.mean()), "td_errors": y - q_sa}
 
-    def _explicit_gradients(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """The same gradient as :meth:`loss` + ``backward()`` + clipping, by hand (explicit_grad.py)."""
+    def _explicit_gradients(self, batch: Batch) -> tuple[float, np.ndarray, np.ndarray]:
+        """The same gradient as :meth:`loss` + ``backward()`` + clipping, by hand (explicit_grad.py), into
+        ``self._flat_grad``; returns (L, Q_theta(s, a), y) as a float and numpy arrays."""
         cfg = self.config
-        with torch.no_grad():
-            next_q = explicit_grad.q_values(self._target_layers, batch.next_obs)
-            if cfg.double_dqn:
-                next_a = explicit_grad.q_values(self._layers, batch.next_obs).argmax(dim=1, keepdim=True)
-                next_best = next_q.gather(1, next_a).squeeze(1)
-            else:
-                next_best = next_q.amax(dim=1)
-            y = batch.rewards + self.discount(batch) * (1.0 - batch.terminated) * next_best
-            if cfg.advantage_learning > 0:
-                y = y - self.action_gap_term(explicit_grad.q_values(self._target_layers, batch.obs), batch.actions)
-            acts = explicit_grad.forward(self._layers, batch.obs)
-            a = batch.actions.unsqueeze(1)
-            q_sa = acts[-1].gather(1, a).squeeze(1)
-            loss, grad_q_sa = explicit_grad.td_loss_grad(q_sa, y, cfg.loss, batch.weights)
-            grad_q = torch.zeros_like(acts[-1]).scatter_(1, a, grad_q_sa.unsqueeze(1))
-            explicit_grad.backward(self._layers, acts, grad_q, out=self._grad_views)
-            if cfg.max_grad_norm > 0:
-                explicit_grad.clip_grad_norm(self._flat_grad, cfg.max_grad_norm)
+        obs, next_obs = batch.obs.numpy(), batch.next_obs.numpy()
+        actions, rows = batch.actions.numpy(), np.arange(len(batch.actions))
+        next_q = explicit_grad.q_values(self._target_layers, next_obs)
+        if cfg.double_dqn:
+            next_a = explicit_grad.q_values(self._layers, next_obs).argmax(axis=1)
+            next_best = next_q[rows, next_a]
+        else:
+            next_best = next_q.max(axis=1)
+        discount = cfg.gamma if batch.n_steps is None else np.power(np.float32(cfg.gamma), batch.n_steps.numpy())
+        y = batch.rewards.numpy() + discount * (1.0 - batch.terminated.numpy()) * next_best
+        if cfg.advantage_learning > 0:
+            q_s = explicit_grad.q_values(self._target_layers, obs)
+            y -= cfg.advantage_learning * (q_s.max(axis=1) - q_s[rows, actions])
+        acts = explicit_grad.forward(self._layers, obs)
+        q_sa = acts[-1][rows, actions]
+        weights = None if batch.weights is None else batch.weights.numpy()
+        loss, grad_q_sa = explicit_grad.td_loss_grad(q_sa, y, cfg.loss, weights)
+        grad_q = np.zeros_like(acts[-1])
+        grad_q[rows, actions] = grad_q_sa
+        explicit_grad.backward(self._layers, acts, grad_q, out=self._grad_views)
+        if cfg.max_grad_norm > 0:
+            explicit_grad.clip_grad_norm(self._flat_grad, cfg.max_grad_norm)
         return loss, q_sa, y
 
     @property

@@ -26,6 +26,7 @@ from typing import Any, Callable
 
 import numpy as np
 import torch
+from threadpoolctl import threadpool_limits
 
 from rl_sar.config import MAX_EPISODE_STEPS, DQNConfig, EnvConfig, TrainConfig, to_dict
 from rl_sar.dqn import run_dir as files
@@ -85,6 +86,10 @@ class Trainer:
         self.run_dir = Path(run_dir)
         self.ckpt_dir = self.run_dir / "checkpoints"
         torch.set_num_threads(train_config.torch_threads)
+        # numpy's BLAS (the explicit update's matrix products) gets the same budget: on 2 cores a second
+        # OpenBLAS thread fights the env worker (a step measured 1.9 ms with OpenBLAS's default 2 threads
+        # against 0.5 ms with 1, on a busy 2-core machine).
+        threadpool_limits(train_config.torch_threads, user_api="blas")
         seeds = np.random.SeedSequence(train_config.seed).spawn(2)
         self.agent_rng = np.random.default_rng(seeds[0])
         self.buffer_rng = np.random.default_rng(seeds[1])
