@@ -243,8 +243,8 @@ class TrainConfig:
     """Evaluate the greedy policy every this many transitions, transitions."""
     eval_episodes: int = 100
     """Validation episodes per evaluation (fixed seeds, arenas training never builds), episodes."""
-    eval_arenas: int = 10
-    """Distinct validation arenas the validation episodes are spread over, arenas."""
+    eval_arenas: int = 50
+    """Distinct validation arenas the validation episodes are spread over (more arenas: a less noisy choice of best.pt), arenas."""
     test_episodes: int = 300
     """Test-set episodes flown by best.pt and final.pt at the end of the run (held-out arenas nothing is selected on; 0: skip), episodes."""
     test_arenas: int = 150

@@ -482,7 +482,7 @@ def test_dqn_learns_to_reach_close_goals_in_an_open_arena(tmp_path):
                         checkpoint_freq=6000, progress_bar=False, log_freq=1000)
     trainer = Trainer(env_cfg, dqn, train, tmp_path / "run")
     try:
-        untrained = evaluate_policy(trainer.agent.greedy, env_cfg, 30, 3, envs=trainer.eval_envs)
+        untrained = evaluate_policy(trainer.agent.greedy, env_cfg, 30, 3, env=trainer.eval_env)
         result = trainer.run()
         # the same 30 validation episodes again, from a fresh env: the set is fixed
         trained = evaluate_policy(trainer.agent.greedy, env_cfg, 30, 3)

@@ -105,9 +105,9 @@ class Trainer:
                                                   alpha=dqn_config.priority_alpha)
         else:
             self.buffer = ReplayBuffer(dqn_config.buffer_size, obs_dim, self.buffer_rng)
-        # One env per validation arena: each is built once, not at every evaluation.
-        self.eval_envs = [make_env(env_config, MAX_EPISODE_STEPS, camera=False)
-                          for _ in range(train_config.eval_arenas)]
+        # One env for all validation arenas, rebuilt arena by arena at each validation: a LiDAR-only arena
+        # builds in about 13 ms, where keeping one env per arena would hold ~27 MB each.
+        self.eval_env = make_env(env_config, MAX_EPISODE_STEPS, camera=False)
         self.step = 0
         self.episodes = 0
         self.best: dict[str, Any] | None = None
@@ -400,7 +400,7 @@ class Trainer:
     def _evaluate(self, writer, eval_path: Path, epsilon: float, wall_s: float) -> None:
         cfg = self.cfg
         metrics = evaluate_policy(self.agent.greedy, self.env_config, cfg.eval_episodes, cfg.eval_arenas,
-                                  envs=self.eval_envs)
+                                  env=self.eval_env)
         record = {"step": self.step, **{k: metrics[k] for k in (
             "mean_reward", "mean_ep_length", "success_rate", "collision_rate", "timeout_rate",
             "out_of_bounds_rate", "hover_fraction")}, "epsilon": epsilon, "wall_time_s": round(wall_s, 2)}
@@ -428,5 +428,4 @@ class Trainer:
 
     def close(self) -> None:
         self.vec.close()
-        for env in self.eval_envs:
-            env.close()
+        self.eval_env.close()
