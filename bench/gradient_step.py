@@ -2,7 +2,7 @@
 """One DQN gradient step: the autograd reference against the hand-written (explicit) update, in one process.
 
 A benchmark, not a test. The step is what the trainer does once per ``train_freq`` transitions:
-``agent.update(buffer.sample(batch_size))``, here from a replay buffer filled with 200k random
+``agent.update(buffer.sample(batch_size))``, here from a replay buffer filled with 1M random
 transitions (the default ``buffer_size``; a random fill has the same memory layout and so the same
 gather cost as a real one), batch 128, the default 2x64 network, torch on 1 thread (as the trainer).
 
@@ -103,6 +103,9 @@ def phased_explicit_step(agent: DQNAgent, buffer: ReplayBuffer, batch_size: int,
         next_best = next_q.max(axis=1)
     discount = cfg.gamma if batch.n_steps is None else np.power(np.float32(cfg.gamma), batch.n_steps.numpy())
     y = batch.rewards.numpy() + discount * (1.0 - batch.terminated.numpy()) * next_best
+    if cfg.advantage_learning > 0:
+        q_s = explicit_grad.q_values(agent._target_layers, obs)
+        y -= cfg.advantage_learning * (q_s.max(axis=1) - q_s[rows, actions])
     t2 = clock()
     acts = explicit_grad.forward(agent._layers, obs)
     q_sa = acts[-1][rows, actions]

@@ -68,7 +68,7 @@ class EnvConfig:
     """Range of start-to-goal distances drawn by a reset without options, m."""
     spawn_clearance_m: float = 0.5
     """Free space required around the drone's surface at a drawn start or goal, m."""
-    goal_bearing: Literal["angle", "vector"] = "angle"
+    goal_bearing: Literal["angle", "vector"] = "vector"
     """How the observation gives the goal's direction: angle (the paper's relative bearing / pi, one value that jumps from +1 to -1 behind the drone) or vector (cos and sin of the bearing: the paper's direction vector D_t in the body frame, continuous all round)."""
     previous_action: bool = True
     """Append the previous action, one-hot (zeros after a reset), to the observation: a memoryless greedy policy can then tell A-B-A-B from a first A."""
@@ -163,8 +163,8 @@ class DQNConfig:
     """Step size reached at the run's last step by a linear decay from learning_rate over --total-steps (none: constant learning_rate), 1."""
     gamma: float = 0.99
     """Discount factor (paper 6.2), 1."""
-    buffer_size: int = 200_000
-    """Replay buffer capacity (paper 6.2), transitions."""
+    buffer_size: int = 1_000_000
+    """Replay buffer capacity (paper 6.2: 200k; a whole 1M-step run here, which measured to drift less), transitions."""
     batch_size: int = 128
     """Transitions per gradient step, transitions."""
     train_freq: int = 4
@@ -187,7 +187,7 @@ class DQNConfig:
     """Steps of reward summed before bootstrapping: y = sum_k gamma^k r_{t+k} + gamma^n max Q^-(s_{t+n}) (1: the paper's one-step target), steps."""
     double_dqn: bool = False
     """Pick a' with the online network and score it with the target network (van Hasselt 2016)."""
-    advantage_learning: float = 0.0
+    advantage_learning: float = 0.75
     """alpha of advantage learning (Bellemare et al. 2016): the target loses alpha * (max_b Q^-(s, b) - Q^-(s, a)), widening the gap between the best action and the others (0: plain Q-learning), 1."""
     prioritized_replay: bool = False
     """Replay transitions in proportion to |TD error|^alpha, with importance weights (Schaul et al. 2016), instead of uniformly."""
@@ -306,14 +306,16 @@ def from_dict(cls, data: dict):
 
 # Named starting points for train.py's options (``--preset``): the command line overrides them.
 PRESETS: dict[str, dict[str, dict]] = {
-    # What this project trains by default (README, "Learning"): the previous action in the observation,
-    # no altitude actions, a smaller step size.
+    # What this project trains by default (README, "Learning"): the previous action and the goal's
+    # direction vector in the observation, no altitude actions, a smaller decaying step size, advantage
+    # learning and a replay buffer that keeps the whole run.
     "default": {},
-    # The paper's section 6.2 setup as this project first trained it: the 38-d observation, the seven
-    # xyz actions, Adam at 2e-4 (with the measured departures that all presets share: Huber loss,
-    # step penalty, epsilon floor 0.1, batch 128).
-    "paper": {"EnvConfig": {"previous_action": False, "action_set": "xyz7"},
-              "DQNConfig": {"learning_rate": 2e-4, "learning_rate_end": None}},
+    # The paper's section 6.2 setup as this project first trained it: the 38-d observation (bearing as
+    # an angle), the seven xyz actions, Adam at 2e-4, plain Q-learning targets, a 200k buffer (with the
+    # measured departures that all presets share: Huber loss, step penalty, epsilon floor 0.1, batch 128).
+    "paper": {"EnvConfig": {"previous_action": False, "action_set": "xyz7", "goal_bearing": "angle"},
+              "DQNConfig": {"learning_rate": 2e-4, "learning_rate_end": None, "buffer_size": 200_000,
+                            "advantage_learning": 0.0}},
 }
 
 

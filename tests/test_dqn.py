@@ -42,7 +42,8 @@ def _set_net(net: QNetwork, w1, b1, w2, b2) -> None:
 
 
 def _hand_agent(**dqn_kwargs) -> DQNAgent:
-    cfg = DQNConfig(hidden_sizes=(2,), **dqn_kwargs)
+    # the paper's one-step target unless a test asks for advantage learning (the default's)
+    cfg = DQNConfig(hidden_sizes=(2,), **{"advantage_learning": 0.0, **dqn_kwargs})
     agent = DQNAgent(2, 3, cfg, np.random.default_rng(0))
     # Target: Q^-(s) = [h0, h1, h0 + h1 - 0.5]
     _set_net(agent.target_net, [[1, 0], [0, 1]], [0, 0], [[1, 0], [0, 1], [1, 1]], [0, 0, -0.5])
@@ -612,5 +613,5 @@ def test_an_old_format_checkpoint_keeps_the_observation_it_was_trained_on(tmp_pa
     torch.save({"format": CHECKPOINT_FORMAT, "q_net": QNetwork(38, 7).state_dict(), "step": 1,
                 "env_config": old_env, "dqn_config": {}}, path)
     assert load_policy(path, 38, 7).obs_dim == 38
-    with pytest.raises(ValueError, match=r"observation size 38 and 7 actions.*observation size 43 and 5"):
-        load_policy(path, 43, 5)  # the new default env: the mismatch is named
+    with pytest.raises(ValueError, match=r"observation size 38 and 7 actions.*observation size 44 and 5"):
+        load_policy(path, 44, 5)  # the new default env: the mismatch is named

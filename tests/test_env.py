@@ -159,7 +159,7 @@ def test_a_lidar_only_env_flies_exactly_as_one_with_the_camera():
                                                  ((2.0, -2.0), -0.25, (math.sqrt(0.5), -math.sqrt(0.5)))])
 def test_goal_bearing_as_an_angle_or_as_a_vector(goal, angle, vector):
     """The same goal: bearing / pi in one value, or (cos, sin) of the bearing in two; the rest is unchanged."""
-    base = EnvConfig(obstacle_density=0.0, arena_size_m=20.0)
+    base = EnvConfig(obstacle_density=0.0, arena_size_m=20.0, goal_bearing="angle")
     a, v = SAREnv(base), SAREnv(dataclasses.replace(base, goal_bearing="vector"))
     try:
         n = base.n_rays
@@ -368,8 +368,9 @@ def test_set_goal_restarts_progress(post_env):
     env = post_env.unwrapped
     env.reset(options={"world": scene(), "start": (0.0, 0.0), "goal": (5.0, 0.0)})
     obs = env.set_goal((0.0, -8.0))
-    n = EMPTY.n_rays  # [lidar | distance | bearing | previous action]
-    assert obs[n] == pytest.approx(0.8) and obs[n + 1] == pytest.approx(-0.5)
+    n = EMPTY.n_rays  # [lidar | distance | cos, sin of the bearing | previous action]
+    assert obs[n] == pytest.approx(0.8) and obs[n + 1] == pytest.approx(0.0, abs=1e-6)
+    assert obs[n + 2] == pytest.approx(-1.0)  # the new goal is due south: bearing -90 degrees
     *_, info = env.step(HOVER)
     assert info["reward_terms"]["progress"] == 0 and np.allclose(info["goal"], (0.0, -8.0, EMPTY.altitude_m))
 
@@ -531,7 +532,8 @@ def test_body9_yaw_turns_and_forward_follows_the_heading():
     try:
         assert env.action_space.n == 9
         obs, info = env.reset(options={"world": scene(), "start": (0.0, 0.0), "goal": (5.0, 0.0)})
-        assert obs[cfg.n_rays + 1] == pytest.approx(0.0)
+        n = cfg.n_rays  # [lidar | distance | cos, sin of the bearing | previous action]
+        assert (obs[n + 1], obs[n + 2]) == (pytest.approx(1.0), pytest.approx(0.0, abs=1e-6))
         turn = cfg.yaw_rate_dps * cfg.dt  # degrees per yaw action
         n_turns = round(90 / turn)
         for _ in range(n_turns):
@@ -539,7 +541,8 @@ def test_body9_yaw_turns_and_forward_follows_the_heading():
         np.testing.assert_allclose(info["position"], (0.0, 0.0, cfg.altitude_m))  # turning does not move
         yaw = math.radians(n_turns * turn)
         np.testing.assert_allclose(info["orientation"], (0, 0, math.sin(yaw / 2), math.cos(yaw / 2)), atol=1e-9)
-        assert obs[cfg.n_rays + 1] == pytest.approx(-yaw / math.pi)  # the goal (east) is now to the right
+        # the goal (east) is now to the right: bearing -yaw
+        np.testing.assert_allclose(obs[n + 1:n + 3], (math.cos(-yaw), math.sin(-yaw)), atol=1e-6)
         _, _, _, _, info = env.step(BODY9_ACTIONS.index("forward"))
         step = cfg.step_length_m
         np.testing.assert_allclose(info["position"], (step * math.cos(yaw), step * math.sin(yaw), cfg.altitude_m),

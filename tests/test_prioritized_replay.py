@@ -109,7 +109,7 @@ def test_state_dict_round_trip_keeps_priorities():
 @pytest.mark.parametrize("update", ["explicit", "autograd"])
 def test_weighted_loss_hand_computed(update):
     """L = mean_i w_i huber(q_i - y_i): with w = (1, 0) only the first transition counts."""
-    cfg = DQNConfig(hidden_sizes=(4,), update=update, max_grad_norm=0.0)
+    cfg = DQNConfig(hidden_sizes=(4,), update=update, max_grad_norm=0.0, advantage_learning=0.0)
     agent = DQNAgent(3, 2, cfg, np.random.default_rng(0))
     buf = PrioritizedReplayBuffer(4, 3, np.random.default_rng(0), alpha=1.0)
     buf.add(np.random.default_rng(1).normal(size=(2, 3)), [0, 1], [3.0, -2.0], np.zeros((2, 3)), [1.0, 1.0])

@@ -68,8 +68,8 @@ def test_smoke_run_writes_config_evals_and_checkpoints(smoke_run):
     best = load_checkpoint(run_dir / "checkpoints" / "best.pt")
     assert best["eval"]["step"] in (1500, 3000)
     assert best["eval"] in evals
-    net = load_policy(run_dir / "checkpoints" / "best.pt", obs_dim=43, n_actions=5)
-    assert net.obs_dim == 43 and net.n_actions == 5  # 36 rays, distance, bearing, 5 previous-action bits
+    net = load_policy(run_dir / "checkpoints" / "best.pt", obs_dim=44, n_actions=5)
+    assert net.obs_dim == 44 and net.n_actions == 5  # 36 rays, distance, cos and sin of the bearing, 5 previous-action bits
     # a policy snapshot per validation, for the test-set learning curve
     snaps = sorted(p.name for p in (run_dir / "checkpoints").glob("step_*.pt"))
     assert snaps == ["step_00001500.pt", "step_00003000.pt"]

@@ -9,6 +9,7 @@ import pytest
 
 from rl_sar.config import DQNConfig, EnvConfig, TrainConfig
 from rl_sar.dqn.trainer import Trainer
+from rl_sar.env.sar_env import observation_size
 from rl_sar.env.vector import make_vector_env
 from rl_sar.env.worker_vector import WorkerVectorEnv
 
@@ -60,7 +61,7 @@ def test_worker_vector_env_step_async_returns_before_the_step_is_collected():
         with pytest.raises(RuntimeError, match="twice"):
             work.step_async(np.array([1, 2]))
         obs, rewards, terminated, truncated, infos = work.step_wait()
-        assert obs.shape == (2, 38 + 5) and rewards.dtype == np.float64 and terminated.dtype == np.bool_
+        assert obs.shape == (2, observation_size(SMALL)) and rewards.dtype == np.float64 and terminated.dtype == np.bool_
         assert set(infos) <= {"termination_reason", "_termination_reason", "final_obs", "_final_obs",
                               "final_info", "_final_info"}
     finally:

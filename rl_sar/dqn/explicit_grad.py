@@ -1,6 +1,6 @@
 """The DQN gradient step written out by hand: the MLP's forward and backward pass as matrix products, in numpy.
 
-Why this exists: the Q-network is tiny (43-64-64-5 by default), so one
+Why this exists: the Q-network is tiny (44-64-64-5 by default), so one
 autograd step spends almost all its time in PyTorch's per-operation
 bookkeeping (graph building, hooks, ``zero_grad``, the clip's per-tensor
 norms), not in arithmetic. Written out, the step is some 40 array operations;

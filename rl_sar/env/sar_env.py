@@ -74,15 +74,16 @@ class SAREnv(gym.Env):
     body frame, yaw+, yaw- at ``yaw_rate_dps``, hover.
 
     ## Observation Space
-    ``Box(n_rays + 2 + n_actions,)`` float32, 43 by default: ``n_rays`` (default 36) LiDAR
+    ``Box(n_rays + 3 + n_actions,)`` float32, 44 by default: ``n_rays`` (default 36) LiDAR
     ranges / ``lidar_range_m`` (default 2.0) in [0, 1] (1.0: nothing in range;
     planar rays at the drone's height, one ``rayTestBatch``), the goal distance
-    / ``distance_scale_m`` (default 10.0) clipped to [0, 1], and the relative
-    bearing to the goal / pi in [-1, 1] (relative to the body's heading; with xyz7 the
-    body never turns, so it is the world-frame bearing, 0 = east), or with
-    ``goal_bearing="vector"`` its cosine and sine (two values), then the
+    / ``distance_scale_m`` (default 10.0) clipped to [0, 1], the cosine and sine
+    of the bearing to the goal (relative to the body's heading; with xyz7 and xy5
+    the body never turns, so it is the world-frame bearing, 0 = east), then the
     previous action one-hot (all zeros after a reset) while ``previous_action``
-    is true (the default; false: the paper's ``Box(n_rays + 2,)``). The rest of
+    is true (the default). ``goal_bearing="angle"`` gives the bearing as one
+    value, bearing / pi in [-1, 1], as the paper; with ``previous_action=False``
+    too, the paper's ``Box(n_rays + 2,)``. The rest of
     the paper's state s_t (2.2) is in ``info``: ``position`` p_t,
     ``orientation`` o_t (quaternion), ``direction_vector`` D_t (unit vector to
     the goal), ``lidar`` (raw ranges, m), ``goal`` w_t and ``distance`` d_t.
