@@ -141,3 +141,59 @@ def test_the_baseline_gets_its_one_boundary_target_and_no_lateral_pattern():
     assert queue.next(target.position) is None
     assert not baseline.guided and Navigator(OfflineBackend()).guided
     assert Navigator(OfflineBackend(), PlannerConfig(stuck_obstacle_range_m=1.5)).stuck_obstacle_range_m == 1.5
+
+
+# --- targets next to obstacles -------------------------------------------------------------------
+
+def _box_env(start):
+    """A 2 x 2 m block centred at (6, 0), the drone at ``start``."""
+    block = Obstacle("building", "box", (6.0, 0.0, 1.5), half_extents=(1.0, 1.0, 1.5))
+    env = SAREnv(EnvConfig(terminate_on_goal=False, max_episode_steps=400, arena_every=10**6))
+    env.reset(options={"world": World.from_obstacles(50.0, [block], (0.7, 2.3)), "start": start, "goal": start})
+    return env
+
+
+def _fly_to(env, target_xy, config):
+    from rl_sar.mission import Lookout, MissionState, Target
+    from rl_sar.perception import DetectorConfig
+
+    controller = MissionController(env, toward_goal_policy(env), config)
+    state = MissionState(positions=[env.position.copy()])
+    lookout = Lookout(env, DetectorConfig(), 25.0, None, None, None)
+    stuck = StuckDetector(10**6, 0.3, 2)
+    target = Target(np.array([target_xy[0], target_xy[1], 1.5]), "centre")
+    outcome = controller._fly(target, BoundaryOnly(), state, lookout, stuck, None)
+    return outcome, state
+
+
+def test_a_target_inside_an_obstacle_is_passed_by_instead_of_flown_into():
+    env = _box_env((2.0, 0.0))
+    try:
+        outcome, state = _fly_to(env, (6.0, 0.0), MissionConfig(max_steps=200))
+        assert outcome is None and state.env_reason is None  # the mission goes on, nothing was hit
+        assert [e["event"] for e in state.events] == ["blocked"] and state.skipped == 1
+        assert 3.0 <= env.position[0] < 5.0 - env.config.drone_radius_m  # it saw the wall from within 2 m
+    finally:
+        env.close()
+    env = _box_env((2.0, 0.0))
+    try:  # without the rule the scripted pilot flies straight into the block
+        outcome, state = _fly_to(env, (6.0, 0.0), MissionConfig(max_steps=200, target_clearance_m=0.0))
+        assert outcome == "collision" and state.env_reason == "collision"
+    finally:
+        env.close()
+
+
+def test_blocked_only_when_the_lidar_shows_the_target_next_to_or_behind_a_surface():
+    env = _box_env((4.0, 0.0))  # the block's face is 1 m ahead
+    try:
+        controller = MissionController(env, lambda obs: np.array([0]), MissionConfig())
+        assert controller._blocked(np.array([6.0, 0.0]))      # inside: the ray toward it stops at the face
+        assert controller._blocked(np.array([5.4, -1.2]))     # 0.45 m from the face's corner region, in view
+        assert not controller._blocked(np.array([4.0, 1.9]))  # free, 1.9 m away, nothing near it
+        assert not controller._blocked(np.array([9.0, 0.0]))  # beyond the LiDAR's reach: not judged yet
+        off = MissionController(env, lambda obs: np.array([0]), MissionConfig(target_clearance_m=0.0))
+        assert not off._blocked(np.array([6.0, 0.0]))
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="target_clearance_m"):
+        MissionConfig(target_clearance_m=-1.0)
