@@ -61,15 +61,13 @@ class MissionConfig:
     """Every other camera check looks along the mission's direction instead of the direction of travel (a gimbal): the lateral pattern turns the drone sideways, and a victim ahead is then still seen at once."""
     coverage_range_m: float = 25.0
     """Range of the camera footprint counted as observed (the detector still finds a victim there), m."""
-    target_clearance_m: float = 0.8
-    """A target the LiDAR shows closer than this to an obstacle is passed by, not flown into: the next one is taken (0: never). Planned waypoints ignore obstacles, while the DQN learned on goals at least 0.8 m (drone radius + spawn clearance) from any, m."""
 
     def __post_init__(self) -> None:
         for name in ("max_steps", "camera_every", "max_continues"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
                 raise ValueError(f"{name} must be an integer > 0, got {value!r}")
-        for name in ("progress_eps_m", "coverage_range_m", "target_clearance_m"):
+        for name in ("progress_eps_m", "coverage_range_m"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
 
@@ -294,11 +292,6 @@ class MissionState:
         self.events.append({"step": self.steps, "event": "reached", "kind": target.kind,
                             "target": _rounded(target.position)})
 
-    def target_blocked(self, target: Target) -> None:
-        self.skipped += 1
-        self.events.append({"step": self.steps, "event": "blocked", "kind": target.kind,
-                            "target": _rounded(target.position)})
-
     def stuck(self, target: Target, decision: str) -> None:
         self.stuck_events.append({"step": self.steps, "target": _rounded(target.position), "kind": target.kind,
                                   "decision": decision})
@@ -416,9 +409,6 @@ class MissionController:
             if info["goal_reached"]:
                 state.target_reached(target)
                 return None
-            if self._blocked(target.position):
-                state.target_blocked(target)
-                return None
             if stuck.observe(info["distance"]) and planner.guided:
                 close = self._close_obstacles(planner.stuck_obstacle_range_m)
                 decision = stuck.after(planner.resolve_stuck(self.env.position, target.position, stuck.steps, close))
@@ -436,30 +426,6 @@ class MissionController:
             options["arena_seed"] = arena_seed
         _, info = self.env.reset(options=options)
         return info["position"].copy()
-
-    def _blocked(self, target: np.ndarray) -> bool:
-        """Whether the LiDAR shows the target next to or inside an obstacle (seen only from within range).
-
-        Blocked: a LiDAR hit point lies within ``target_clearance_m`` of the target, or the ray that
-        points at the target hits something before it (the target lies behind a surface within range:
-        inside the obstacle, or right behind it). Waypoints come from the planner and the lateral
-        pattern, which know nothing of obstacles: 31 % of the targets of the 160 evaluation missions
-        lie closer than 0.8 m to one (some inside one), and a DQN trained on free goals flies into the
-        obstacle to reach them. Only the drone's own sensor is used, not the world's geometry.
-        """
-        clearance, lidar_range = self.config.target_clearance_m, self.env.config.lidar_range_m
-        ranges, angles, position = self.env.lidar_ranges, self.env.lidar_angles, self.env.position
-        offset = target[:2] - position[:2]
-        distance = float(np.hypot(*offset))
-        if clearance <= 0 or distance > lidar_range + clearance:
-            return False
-        hit = ranges < lidar_range - 1e-6
-        points = position[:2] + ranges[hit, None] * np.stack([np.cos(angles[hit]), np.sin(angles[hit])], axis=1)
-        if len(points) and float(np.hypot(*(points - target[:2]).T).min()) < clearance:
-            return True
-        # the ray nearest the target's bearing: does it stop short of the target?
-        toward = np.abs((angles - math.atan2(offset[1], offset[0]) + math.pi) % (2 * math.pi) - math.pi).argmin()
-        return bool(distance <= lidar_range and ranges[toward] < distance)
 
     def _close_obstacles(self, range_m: float) -> list[tuple[float, float]]:
         """(distance_m, bearing_deg) of the LiDAR returns closer than ``range_m``, nearest first (the stuck prompt's)."""
