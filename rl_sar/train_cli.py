@@ -63,7 +63,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--preset", default="default", choices=list(PRESETS), metavar="NAME",
                         help="starting values of the options, which the command line overrides: default (this "
                              "project's measured best) or paper (the paper's 38-d observation, seven xyz "
-                             "actions and Adam at 2e-4); default: default")
+                             "actions, Adam at 2e-4, plain Q-learning targets and a 200k buffer); "
+                             "default: default")
     parser.add_argument("--log-level", default="INFO", type=log_level, metavar="LEVEL",
                         help="how much to log: debug, info, warning or error (default: info)")
     add_dataclass_args(parser, TrainConfig, title="training run", groups=TRAIN_GROUPS)
