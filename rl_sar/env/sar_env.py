@@ -432,11 +432,13 @@ class SAREnv(gym.Env):
             d = rng.uniform(lo, hi, size=16)
             th = rng.uniform(-math.pi, math.pi, size=16)
             cand = s[:2] + np.stack([d * np.cos(th), d * np.sin(th)], axis=1)
-            inside = np.abs(cand).max(axis=1) < self._limit_r - margin
-            ok = inside & self.world.is_free(cand, margin)
-            if ok.any():
-                g = cand[np.argmax(ok)]
-                return s, np.array([g[0], g[1], cfg.altitude_m])
+            cand = cand[np.abs(cand).max(axis=1) < self._limit_r - margin]
+            # The first free candidate, tested a few at a time: the same goal as testing all 16, for less.
+            for i in range(0, len(cand), 4):
+                ok = self.world.is_free(cand[i:i + 4], margin)
+                if ok.any():
+                    g = cand[i + int(np.argmax(ok))]
+                    return s, np.array([g[0], g[1], cfg.altitude_m])
         raise RuntimeError(f"could not draw a free goal {lo}-{hi} m from start {tuple(s.tolist())} "
                            f"in arena {self.arena_seed}")
 

@@ -178,7 +178,7 @@ class World:
                 cand = np.asarray(centre, float)[:2] + np.stack([r * np.cos(th), r * np.sin(th)], 1)
             # Test the draws in order, a few at a time, and stop once enough are free: the same points
             # as testing all of them, for far less (a reset wants one start out of the batch).
-            chunk = max(16, 2 * (n - len(out)))
+            chunk = max(4, 2 * (n - len(out)))
             for i in range(0, k, chunk):
                 part = cand[i:i + chunk]
                 out = np.concatenate([out, part[self.is_free(part, margin)]])
