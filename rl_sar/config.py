@@ -68,6 +68,8 @@ class EnvConfig:
     """Range of start-to-goal distances drawn by a reset without options, m."""
     spawn_clearance_m: float = 0.5
     """Free space required around the drone's surface at a drawn start or goal, m."""
+    goal_clearance_m: Optional[float] = None
+    """Free space required around the drone's surface at a drawn goal (none: spawn_clearance_m; 0: a goal where the drone's sphere just fits, next to an obstacle, as mission waypoints can be), m."""
     goal_bearing: Literal["angle", "vector"] = "vector"
     """How the observation gives the goal's direction: angle (the paper's relative bearing / pi, one value that jumps from +1 to -1 behind the drone) or vector (cos and sin of the bearing: the paper's direction vector D_t in the body frame, continuous all round)."""
     previous_action: bool = True
@@ -133,6 +135,8 @@ class EnvConfig:
         if self.step_length_m > 2 * self.goal_radius_m:
             raise ValueError(f"one step flies {self.step_length_m:.3f} m, more than the goal's diameter "
                              f"{2 * self.goal_radius_m} m: the goal could be jumped over")
+        if self.goal_clearance_m is not None and not self.goal_clearance_m >= 0:
+            raise ValueError(f"goal_clearance_m must be >= 0 or None, got {self.goal_clearance_m}")
         if self.max_episode_steps is not None and self.max_episode_steps <= 0:
             raise ValueError(f"max_episode_steps must be > 0, got {self.max_episode_steps}")
 

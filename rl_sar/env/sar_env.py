@@ -104,7 +104,7 @@ class SAREnv(gym.Env):
     ``reset()`` without options: a random start at ``altitude_m`` with
     ``spawn_clearance_m`` of free space around the drone, and a goal at a
     distance drawn from ``goal_distance_m`` (default 3.0-10.0) with the same
-    clearance, both from ``self.np_random``. ``options`` may give ``start`` and ``goal``
+    clearance (``goal_clearance_m`` when set), both from ``self.np_random``. ``options`` may give ``start`` and ``goal``
     ((x, y) or (x, y, z)), ``victims`` (list of (x, y)), ``arena_seed``,
     ``start_yaw`` (rad) and ``world`` (a hand-made :class:`World`, built in place of a drawn arena). The
     goal can also change during an episode with :meth:`set_goal` (the mission
@@ -425,6 +425,7 @@ class SAREnv(gym.Env):
         cfg = self.config
         rng = self.np_random
         lo, hi = cfg.goal_distance_m
+        goal_margin = margin if cfg.goal_clearance_m is None else cfg.drone_radius_m + cfg.goal_clearance_m
         for _ in range(200):
             s = start if start is not None else np.append(self.world.sample_free(rng, margin)[0], cfg.altitude_m)
             if goal is not None:
@@ -432,10 +433,10 @@ class SAREnv(gym.Env):
             d = rng.uniform(lo, hi, size=16)
             th = rng.uniform(-math.pi, math.pi, size=16)
             cand = s[:2] + np.stack([d * np.cos(th), d * np.sin(th)], axis=1)
-            cand = cand[np.abs(cand).max(axis=1) < self._limit_r - margin]
+            cand = cand[np.abs(cand).max(axis=1) < self._limit_r - goal_margin]
             # The first free candidate, tested a few at a time: the same goal as testing all 16, for less.
             for i in range(0, len(cand), 4):
-                ok = self.world.is_free(cand[i:i + 4], margin)
+                ok = self.world.is_free(cand[i:i + 4], goal_margin)
                 if ok.any():
                     g = cand[i + int(np.argmax(ok))]
                     return s, np.array([g[0], g[1], cfg.altitude_m])
