@@ -460,6 +460,26 @@ def test_starts_and_goals_are_free_and_three_to_ten_metres_apart(dense_env):
     env.reset(seed=0)
 
 
+def test_goal_clearance_lets_goals_lie_next_to_obstacles_but_never_in_them():
+    cfg = dataclasses.replace(EnvConfig(), goal_clearance_m=0.0)
+    env = SAREnv(cfg)
+    try:
+        env.reset(seed=0)
+        goal_clear, start_clear = [], []
+        for _ in range(150):
+            _, info = env.reset()
+            goal_clear.append(float(env.world.clearance(info["goal"][:2])))
+            start_clear.append(float(env.world.clearance(info["position"][:2])))
+        margin = cfg.drone_radius_m + cfg.spawn_clearance_m
+        assert min(goal_clear) > cfg.drone_radius_m  # the drone's sphere fits at every goal
+        assert sum(c < margin for c in goal_clear) >= 10  # and some lie closer than a start may
+        assert min(start_clear) > margin  # starts keep spawn_clearance_m
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="goal_clearance_m"):
+        EnvConfig(goal_clearance_m=-0.1)
+
+
 def test_default_arena_blocks_straight_flights(dense_env):
     env = dense_env
     world, r, z = env.world, env.config.drone_radius_m, env.config.altitude_m
