@@ -94,18 +94,8 @@ def phased_explicit_step(agent: DQNAgent, buffer: ReplayBuffer, batch_size: int,
     batch = buffer.sample(batch_size)
     t1 = clock()
     # as DQNAgent._explicit_gradients: numpy on views of the batch and of the parameters
-    obs, next_obs = batch.obs.numpy(), batch.next_obs.numpy()
-    actions, rows = batch.actions.numpy(), np.arange(len(batch.actions))
-    next_q = explicit_grad.q_values(agent._target_layers, next_obs)
-    if cfg.double_dqn:
-        next_best = next_q[rows, explicit_grad.q_values(agent._layers, next_obs).argmax(axis=1)]
-    else:
-        next_best = next_q.max(axis=1)
-    discount = cfg.gamma if batch.n_steps is None else np.power(np.float32(cfg.gamma), batch.n_steps.numpy())
-    y = batch.rewards.numpy() + discount * (1.0 - batch.terminated.numpy()) * next_best
-    if cfg.advantage_learning > 0:
-        q_s = explicit_grad.q_values(agent._target_layers, obs)
-        y -= cfg.advantage_learning * (q_s.max(axis=1) - q_s[rows, actions])
+    y = agent._explicit_td_target(batch)
+    obs, actions, rows = batch.obs.numpy(), batch.actions.numpy(), np.arange(len(batch.actions))
     t2 = clock()
     acts = explicit_grad.forward(agent._layers, obs)
     q_sa = acts[-1][rows, actions]

@@ -567,6 +567,9 @@ def test_linear_learning_rate_schedule_by_hand():
     assert linear_learning_rate(1000, 1e-4, 1e-5, 1000) == pytest.approx(1e-5)
     assert linear_learning_rate(5000, 1e-4, 1e-5, 1000) == pytest.approx(1e-5)  # held after the horizon
     assert linear_learning_rate(700, 2e-4, None, 1000) == 2e-4
+    from rl_sar.dqn.schedules import linear_anneal  # prioritized replay's beta, 0.4 -> 1
+    assert linear_anneal(250, 0.4, 1.0, 1000) == pytest.approx(0.55)
+    assert linear_anneal(4000, 0.4, 1.0, 1000) == 1.0
 
 
 @pytest.mark.parametrize("update", ["explicit", "autograd"])

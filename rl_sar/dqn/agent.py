@@ -143,19 +143,8 @@ class DQNAgent:
         """The same gradient as :meth:`loss` + ``backward()`` + clipping, by hand (explicit_grad.py), into
         ``self._flat_grad``; returns (L, Q_theta(s, a), y) as a float and numpy arrays."""
         cfg = self.config
-        obs, next_obs = batch.obs.numpy(), batch.next_obs.numpy()
-        actions, rows = batch.actions.numpy(), np.arange(len(batch.actions))
-        next_q = explicit_grad.q_values(self._target_layers, next_obs)
-        if cfg.double_dqn:
-            next_a = explicit_grad.q_values(self._layers, next_obs).argmax(axis=1)
-            next_best = next_q[rows, next_a]
-        else:
-            next_best = next_q.max(axis=1)
-        discount = cfg.gamma if batch.n_steps is None else np.power(np.float32(cfg.gamma), batch.n_steps.numpy())
-        y = batch.rewards.numpy() + discount * (1.0 - batch.terminated.numpy()) * next_best
-        if cfg.advantage_learning > 0:
-            q_s = explicit_grad.q_values(self._target_layers, obs)
-            y -= cfg.advantage_learning * (q_s.max(axis=1) - q_s[rows, actions])
+        y = self._explicit_td_target(batch)
+        obs, actions, rows = batch.obs.numpy(), batch.actions.numpy(), np.arange(len(batch.actions))
         acts = explicit_grad.forward(self._layers, obs)
         q_sa = acts[-1][rows, actions]
         weights = None if batch.weights is None else batch.weights.numpy()
@@ -166,6 +155,24 @@ class DQNAgent:
         if cfg.max_grad_norm > 0:
             explicit_grad.clip_grad_norm(self._flat_grad, cfg.max_grad_norm)
         return loss, q_sa, y
+
+    def _explicit_td_target(self, batch: Batch) -> np.ndarray:
+        """:meth:`td_target` in numpy, on the explicit update's layer views (the same y to float32 precision)."""
+        cfg = self.config
+        next_obs, actions, rows = batch.next_obs.numpy(), batch.actions.numpy(), np.arange(len(batch.actions))
+        next_q = explicit_grad.q_values(self._target_layers, next_obs)
+        if cfg.double_dqn:
+            next_best = next_q[rows, explicit_grad.q_values(self._layers, next_obs).argmax(axis=1)]
+        else:
+            next_best = next_q.max(axis=1)
+        discount = self.discount(batch)
+        if isinstance(discount, torch.Tensor):
+            discount = discount.numpy()
+        y = batch.rewards.numpy() + discount * (1.0 - batch.terminated.numpy()) * next_best
+        if cfg.advantage_learning > 0:
+            q_s = explicit_grad.q_values(self._target_layers, batch.obs.numpy())
+            y -= cfg.advantage_learning * (q_s.max(axis=1) - q_s[rows, actions])
+        return y
 
     @property
     def learning_rate(self) -> float:

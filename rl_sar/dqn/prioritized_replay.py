@@ -109,11 +109,7 @@ class PrioritizedReplayBuffer(ReplayBuffer):
         probs = self.tree.values(idx) / total
         weights = (self.size * probs) ** (-beta)
         weights /= weights.max()
-        rows = torch.from_numpy(self.data[idx])
-        d = self.obs_dim
-        return Batch(obs=rows[:, :d], actions=rows[:, 2 * d].long(), rewards=rows[:, 2 * d + 1],
-                     next_obs=rows[:, d:2 * d], terminated=rows[:, 2 * d + 2], n_steps=rows[:, 2 * d + 3],
-                     weights=torch.from_numpy(weights.astype(np.float32)), indices=idx)
+        return self._batch(idx, weights)
 
     def update_priorities(self, indices: np.ndarray, td_errors) -> None:
         """p_i <- |delta_i| + eps for the transitions just replayed."""

@@ -77,11 +77,16 @@ class ReplayBuffer:
         """``batch_size`` transitions drawn uniformly, with replacement, from the filled slots."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        idx = self.rng.integers(0, self.size, size=batch_size)
+        return self._batch(self.rng.integers(0, self.size, size=batch_size))
+
+    def _batch(self, idx: np.ndarray, weights: Optional[np.ndarray] = None) -> Batch:
+        """The transitions in slots ``idx``: one gather, the batch tensors are views of it."""
         rows = torch.from_numpy(self.data[idx])
         d = self.obs_dim
         return Batch(obs=rows[:, :d], actions=rows[:, 2 * d].long(), rewards=rows[:, 2 * d + 1],
-                     next_obs=rows[:, d:2 * d], terminated=rows[:, 2 * d + 2], n_steps=rows[:, 2 * d + 3])
+                     next_obs=rows[:, d:2 * d], terminated=rows[:, 2 * d + 2], n_steps=rows[:, 2 * d + 3],
+                     weights=None if weights is None else torch.from_numpy(weights.astype(np.float32)),
+                     indices=None if weights is None else idx)
 
     # --- resume ------------------------------------------------------------------------------------
 

@@ -37,7 +37,7 @@ from rl_sar.dqn.evaluate import TRAIN_SEED_LIMIT, evaluate_policy, format_row, s
 from rl_sar.dqn.n_step import NStepCollector
 from rl_sar.dqn.prioritized_replay import PrioritizedReplayBuffer
 from rl_sar.dqn.replay_buffer import ReplayBuffer
-from rl_sar.dqn.schedules import exponential_epsilon, linear_learning_rate
+from rl_sar.dqn.schedules import exponential_epsilon, linear_anneal, linear_learning_rate
 from rl_sar.env.vector import make_env, make_vector_env
 from rl_sar.interrupts import Interrupted, StopSignals
 from rl_sar.dqn.run_dir import RESUME_FILE
@@ -333,7 +333,7 @@ class Trainer:
         for _ in range((after // d.train_freq - before // d.train_freq) * d.gradient_steps):
             if prioritized:
                 # beta anneals to 1 (unbiased updates) by the end of the run, as Schaul et al. 2016
-                beta = d.priority_beta + (1.0 - d.priority_beta) * min(1.0, before / self.cfg.total_steps)
+                beta = linear_anneal(before, d.priority_beta, 1.0, self.cfg.total_steps)
                 batch = self.buffer.sample(d.batch_size, beta)
                 stats = self.agent.update(batch)
                 self.buffer.update_priorities(batch.indices, stats["td_errors"])
