@@ -39,6 +39,7 @@ from rl_sar.llm.config import PlannerConfig
 from rl_sar.llm.directions import boundary_target, parse_direction
 from rl_sar.metrics import path_length
 from rl_sar.perception import DetectorConfig, detect_humans, estimate_position, magenta_mask, save_snapshot
+from rl_sar.shield import LidarShield
 
 logger = logging.getLogger(__name__)
 
@@ -61,13 +62,17 @@ class MissionConfig:
     """Every other camera check looks along the mission's direction instead of the direction of travel (a gimbal): the lateral pattern turns the drone sideways, and a victim ahead is then still seen at once."""
     coverage_range_m: float = 25.0
     """Range of the camera footprint counted as observed (the detector still finds a victim there), m."""
+    shield: bool = False
+    """Fly through the LiDAR shield (``rl_sar.shield``): the greedy action among those that keep the drone ``shield_margin_m`` clear of every LiDAR hit."""
+    shield_margin_m: float = 0.1
+    """Clearance the shield keeps beyond the drone's radius, m."""
 
     def __post_init__(self) -> None:
         for name in ("max_steps", "camera_every", "max_continues"):
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value <= 0:
                 raise ValueError(f"{name} must be an integer > 0, got {value!r}")
-        for name in ("progress_eps_m", "coverage_range_m"):
+        for name in ("progress_eps_m", "coverage_range_m", "shield_margin_m"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
 
@@ -334,6 +339,8 @@ class MissionResult:
     snapshot: Optional[str] = None
     camera_frames: int = 0
     events: list[dict] = field(default_factory=list)
+    shield_vetoes: int = 0
+    """Steps on which the LiDAR shield replaced the greedy action (0 without the shield)."""
 
     def to_json(self) -> dict:
         return {
@@ -346,6 +353,7 @@ class MissionResult:
             "wall_time_s": round(self.wall_time_s, 3), "snapshot": self.snapshot,
             "positions": np.round(self.positions, 3).tolist(), "actions": self.actions,
             "rewards": [round(r, 4) for r in self.rewards], "events": self.events,
+            "shield_vetoes": self.shield_vetoes,
         }
 
 
@@ -362,7 +370,7 @@ class MissionController:
             raise ValueError("the mission env must be built with EnvConfig(terminate_on_goal=False): "
                              "reaching a waypoint moves the goal on instead of ending the episode")
         self.env = env
-        self.policy = policy
+        self.policy = LidarShield(policy, env, config.shield_margin_m) if config.shield else policy
         self.config = config
         self.planner_config = planner_config
         self.detector = detector
@@ -372,6 +380,7 @@ class MissionController:
             on_step: Optional[Callable[[int], None]] = None) -> MissionResult:
         """Fly one mission from ``start`` in the arena ``arena_seed`` (None: the current one) with ``victims``."""
         cfg, t0 = self.config, time.perf_counter()
+        vetoes = getattr(self.policy, "vetoes", 0)
         plan = planner.start(story, start)
         state = MissionState(positions=[self._reset(start, victims, arena_seed)])
         targets = TargetQueue(planner, plan.vector, self.planner_config, cfg.lateral_search)
@@ -386,7 +395,9 @@ class MissionController:
                 state.outcome = "exhausted"  # the plan reached the boundary without a detection
             else:
                 state.outcome = self._fly(target, planner, state, lookout, stuck, on_step)
-        return state.result(targets.waypoints, lookout, self.env.config.dt, time.perf_counter() - t0)
+        result = state.result(targets.waypoints, lookout, self.env.config.dt, time.perf_counter() - t0)
+        result.shield_vetoes = getattr(self.policy, "vetoes", 0) - vetoes
+        return result
 
     def _fly(self, target: Target, planner: Planner, state: MissionState, lookout: Lookout, stuck: StuckDetector,
              on_step: Optional[Callable[[int], None]]) -> Optional[str]:

@@ -1,0 +1,99 @@
+"""A LiDAR shield: the greedy action among those that keep the drone clear of what its LiDAR sees.
+
+Why a mission needs one. The DQN collides in about 0.7 % of its 3-10 m test episodes, which
+last about 30 steps: a hazard of roughly 2e-4 per step. A search mission flies 500-1500 steps,
+so the same policy crashes in several per cent of missions even though, step for step, it is as
+careful as in training. No amount of tuning in the range we measured moves a learned policy's
+hazard by the tenfold that would need; a hard rule on the same sensor does.
+
+The rule, one step ahead. Each action moves the drone by a known displacement ``delta_a`` in one
+step (0.3 m by default). The last LiDAR scan gives the points ``h_i`` where the rays hit something
+(rays that hit nothing give none). After action ``a`` the drone's centre would be at ``delta_a``
+relative to where it is now, and its clearance to the seen points
+
+    c_a = min_i || h_i - delta_a ||.
+
+An action is *safe* when ``c_a >= drone_radius + margin``, or when it does not bring the drone any
+closer than it is (``c_a >= c_hover``): hovering, which keeps the clearance as it is, is always
+safe, so there is always a safe action. The shielded policy takes ``argmax_a Q(s, a)`` over the
+safe actions only. Since the rays are 10 degrees apart, two neighbouring hits at 1 m lie about
+0.17 m apart: the margin (0.1 m by default) covers what falls between rays within reach of one step.
+
+The shield changes nothing while no action is unsafe, which is most of a flight; a drone it keeps
+hovering in front of an obstacle stops making progress, and the mission's stuck detector then asks
+the planner what to do, as for any other stuck drone.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from rl_sar.config import EnvConfig
+from rl_sar.env.actions import ACTION_VELOCITIES
+
+
+def action_displacements(config: EnvConfig, yaw: float = 0.0) -> np.ndarray:
+    """Planar world-frame displacement (n_actions, 2) of each action over one step, m.
+
+    With ``body9`` the velocities are in the body frame and are turned by ``yaw``; the other
+    sets are world-frame. Altitude moves and yaw turns do not move the drone in the plane.
+    """
+    v = ACTION_VELOCITIES[config.action_set][:, :2] * (config.speed_mps * config.dt)
+    if config.action_set != "body9":
+        return v
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], axis=1)
+
+
+def safe_actions(ranges: np.ndarray, angles: np.ndarray, displacements: np.ndarray, max_range: float,
+                 min_clearance: float) -> np.ndarray:
+    """Which actions keep the drone clear of the LiDAR's hits (bool, one per action).
+
+    ``ranges``: the last scan, m; ``angles``: each ray's world-frame bearing, rad; a ray whose range
+    is ``max_range`` hit nothing. ``min_clearance``: the drone's radius plus the margin, m.
+    """
+    ranges = np.asarray(ranges, float)
+    hit = ranges < max_range - 1e-6
+    if not hit.any():
+        return np.ones(len(displacements), dtype=bool)
+    a = np.asarray(angles, float)[hit]
+    points = ranges[hit, None] * np.stack([np.cos(a), np.sin(a)], axis=1)           # h_i, (k, 2)
+    clearance = np.linalg.norm(points[None, :, :] - displacements[:, None, :], axis=2).min(axis=1)  # c_a
+    now = float(np.linalg.norm(points, axis=1).min())                              # c_hover
+    return (clearance >= min_clearance) | (clearance >= now - 1e-9)
+
+
+class LidarShield:
+    """Masks the actions :func:`safe_actions` rejects before the greedy choice.
+
+    ``policy`` must expose ``q_values(obs)`` (as :class:`rl_sar.dqn.network.NumpyGreedyPolicy` does);
+    ``env`` is the :class:`rl_sar.env.sar_env.SAREnv` being flown, whose last scan it reads.
+    """
+
+    def __init__(self, policy, env, margin_m: float) -> None:
+        if not hasattr(policy, "q_values"):
+            raise TypeError(f"the LiDAR shield needs a policy with q_values(obs), got {type(policy).__name__}")
+        if not margin_m >= 0:
+            raise ValueError(f"the shield's margin must be >= 0 m, got {margin_m!r}")
+        self.policy, self.env, self.margin_m = policy, env, float(margin_m)
+        self.vetoes = 0
+        """Steps on which the greedy action was unsafe and another was flown."""
+
+    def safe(self) -> np.ndarray:
+        cfg = self.env.config
+        angles = self.env.lidar_angles
+        # Ray 0 points along the body's +x axis, so its world bearing is the body's yaw.
+        return safe_actions(self.env.lidar_ranges, angles, action_displacements(cfg, float(angles[0])),
+                            cfg.lidar_range_m, cfg.drone_radius_m + self.margin_m)
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        """The shielded greedy action for the env's current observation ``obs`` (1, obs_dim)."""
+        q = np.asarray(self.policy.q_values(obs), dtype=np.float64).reshape(-1)
+        safe = self.safe()
+        greedy = int(np.argmax(q))
+        if safe[greedy]:
+            return np.array([greedy])
+        self.vetoes += 1
+        return np.array([int(np.argmax(np.where(safe, q, -np.inf)))])

@@ -1,0 +1,103 @@
+"""The LiDAR shield: hand-made scans, and a pilot that would fly into a wall."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from rl_sar.config import EnvConfig
+from rl_sar.env.sar_env import SAREnv
+from rl_sar.env.world import Obstacle, World
+from rl_sar.mission import BoundaryOnly, MissionConfig, MissionController
+from rl_sar.shield import LidarShield, action_displacements, safe_actions
+
+ANGLES = np.arange(36) * (2 * math.pi / 36)
+
+
+def test_displacements_are_one_step_of_each_action():
+    cfg = EnvConfig()  # xy5: hover, +x, -x, +y, -y at 3 m/s for 0.1 s
+    d = action_displacements(cfg)
+    np.testing.assert_allclose(d, [[0, 0], [0.3, 0], [-0.3, 0], [0, 0.3], [0, -0.3]], atol=1e-12)
+    body = action_displacements(EnvConfig(action_set="body9"), yaw=math.pi / 2)
+    np.testing.assert_allclose(body[0], [0.0, 0.3], atol=1e-12)  # forward, turned to face north
+
+
+def test_a_hit_straight_ahead_masks_only_the_move_towards_it():
+    # One ray (east, ray 0) hits at 0.65 m: +x would leave 0.35 m < 0.3 + 0.1; the rest keep >= 0.65.
+    ranges = np.full(36, 2.0)
+    ranges[0] = 0.65
+    safe = safe_actions(ranges, ANGLES, action_displacements(EnvConfig()), 2.0, 0.4)
+    assert safe.tolist() == [True, False, True, True, True]
+    # By hand for +y: the hit at (0.65, 0) is sqrt(0.65^2 + 0.3^2) = 0.716 m from (0, 0.3): safe.
+    ranges[0] = 0.75  # +x now leaves exactly 0.45 m: safe
+    assert safe_actions(ranges, ANGLES, action_displacements(EnvConfig()), 2.0, 0.4).all()
+
+
+def test_nothing_in_range_leaves_every_action_and_hover_is_always_safe():
+    assert safe_actions(np.full(36, 2.0), ANGLES, action_displacements(EnvConfig()), 2.0, 0.4).all()
+    # Hemmed in on every side at 0.35 m: no move is safe, hover (keeps 0.35 m) still is.
+    safe = safe_actions(np.full(36, 0.35), ANGLES, action_displacements(EnvConfig()), 2.0, 0.4)
+    assert safe.tolist() == [True, False, False, False, False]
+    # Already too close to a hit on the west: moving away east is allowed though it ends < the clearance.
+    ranges = np.full(36, 2.0)
+    ranges[18] = 0.32
+    safe = safe_actions(ranges, ANGLES, action_displacements(EnvConfig()), 2.0, 0.4)
+    assert safe[1] and not safe[2]
+
+
+class EastPilot:
+    """Q-values that always prefer +x, then +y: a pilot that flies east into whatever is there."""
+
+    def q_values(self, obs):
+        return np.array([[0.0, 2.0, -1.0, 1.0, -1.0]])
+
+    def __call__(self, obs):
+        return self.q_values(obs).argmax(axis=-1)
+
+
+def wall_world() -> World:
+    """A long barrier whose west face stands at x = 2.8, across the flight east from the origin."""
+    wall = Obstacle("barrier", "box", (3.0, 0.0, 1.5), half_extents=(0.2, 30.0, 1.5))
+    return World.from_obstacles(50.0, [wall], (0.7, 2.3))
+
+
+def run_east(shield: bool, monkeypatch):
+    def reset_in_wall_world(self, start, victims, arena_seed):
+        _, info = self.env.reset(options={"world": wall_world(), "start": start, "goal": start})
+        return info["position"].copy()
+
+    monkeypatch.setattr(MissionController, "_reset", reset_in_wall_world)
+    env = SAREnv(EnvConfig(terminate_on_goal=False, max_episode_steps=400, arena_every=10**6))
+    try:
+        controller = MissionController(env, EastPilot(), MissionConfig(max_steps=300, shield=shield))
+        return controller.run(BoundaryOnly(), "search east for a missing hiker", (0.0, 0.0, 1.5), [], None)
+    finally:
+        env.close()
+
+
+def test_without_the_shield_the_pilot_flies_into_the_wall_and_with_it_it_does_not(monkeypatch):
+    plain = run_east(False, monkeypatch)
+    assert plain.outcome == "collision" and plain.shield_vetoes == 0
+    shielded = run_east(True, monkeypatch)
+    assert shielded.outcome != "collision"
+    assert shielded.shield_vetoes > 0
+    # Level with the wall it stayed short of its face (x = 2.8) by the drone's radius and the margin;
+    # the next-best action (+y) took it round the wall's end (y = 30) instead.
+    level = np.abs(shielded.positions[:, 1]) < 30.0
+    assert shielded.positions[level, 0].max() <= 2.8 - 0.3 - 0.1 + 1e-9
+    assert shielded.positions[:, 1].max() > 30.0
+
+
+def test_the_shield_needs_q_values_and_a_valid_margin():
+    env = SAREnv(EnvConfig(obstacle_density=0.0), camera=False)
+    try:
+        with pytest.raises(TypeError, match="q_values"):
+            LidarShield(lambda obs: np.array([0]), env, 0.1)
+        with pytest.raises(ValueError, match="margin"):
+            LidarShield(EastPilot(), env, -0.5)
+    finally:
+        env.close()
+    with pytest.raises(ValueError, match="shield_margin_m"):
+        MissionConfig(shield_margin_m=-1.0)
