@@ -255,8 +255,8 @@ class TrainConfig:
     """Distinct test arenas the test episodes are spread over, arenas."""
     checkpoint_freq: int = 50_000
     """Write the resume checkpoint (with the replay buffer) every this many transitions, transitions."""
-    vector_mode: Literal["worker", "sync", "async"] = "worker"
-    """Vector env: worker (the envs step in a worker process while the learner learns: both cores at work), sync (gymnasium's SyncVectorEnv, one process) or async (gymnasium's AsyncVectorEnv, a process per env)."""
+    vector_mode: Literal["worker", "lean", "sync", "async"] = "worker"
+    """Vector env: worker (the envs step in a worker process while the learner learns: both cores at work), lean (all envs in one plain loop in this process), sync (gymnasium's SyncVectorEnv, one process) or async (gymnasium's AsyncVectorEnv, a process per env)."""
     device: str = "cpu"
     """torch device of the networks."""
     torch_threads: int = 1

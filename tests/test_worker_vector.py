@@ -1,4 +1,4 @@
-"""WorkerVectorEnv equals SyncVectorEnv step by step, and the trainer fills the same buffer with either."""
+"""WorkerVectorEnv equals SyncVectorEnv step by step, and the trainer fills the same buffer in every vector mode."""
 
 from __future__ import annotations
 
@@ -88,18 +88,19 @@ def _tiny(tmp_path, mode: str) -> Trainer:
     return Trainer(dataclasses.replace(SMALL, max_episode_steps=25), dqn, train, tmp_path / mode)
 
 
-def test_the_concurrent_trainer_fills_the_same_buffer_and_learns_the_same_weights(tmp_path):
+def test_every_vector_mode_fills_the_same_buffer_and_learns_the_same_weights(tmp_path):
     runs = {}
-    for mode in ("sync", "worker"):
+    for mode in ("sync", "worker", "lean"):
         trainer = _tiny(tmp_path, mode)
         try:
             trainer.run()
         finally:
             trainer.close()
         runs[mode] = trainer
-    a, b = runs["sync"], runs["worker"]
-    assert len(a.buffer) == len(b.buffer) == 600
-    np.testing.assert_array_equal(a.buffer.data[:600], b.buffer.data[:600])
-    assert a.agent.gradient_steps == b.agent.gradient_steps > 0
-    for p, q in zip(a.agent.q_net.parameters(), b.agent.q_net.parameters()):
-        np.testing.assert_array_equal(p.detach().numpy(), q.detach().numpy())
+    a = runs["sync"]
+    for b in (runs["worker"], runs["lean"]):
+        assert len(a.buffer) == len(b.buffer) == 600
+        np.testing.assert_array_equal(a.buffer.data[:600], b.buffer.data[:600])
+        assert a.agent.gradient_steps == b.agent.gradient_steps > 0
+        for p, q in zip(a.agent.q_net.parameters(), b.agent.q_net.parameters()):
+            np.testing.assert_array_equal(p.detach().numpy(), q.detach().numpy())

@@ -163,8 +163,18 @@ class SAREnv(gym.Env):
         self._steps = 0
         self._done = True
         self._vel = ACTION_VELOCITIES[cfg.action_set] * cfg.speed_mps
+        # Per-step constants, computed once: a step costs about 140 us, and each small numpy
+        # operation saved is about 1 us of it (bench/env_throughput.py).
+        self._dt = cfg.dt
+        self._n_actions = n_actions
+        self._displacement = self._vel * self._dt  # world-frame move of each action over one step (xyz7, xy5)
+        self._heading_step = 0.4 * self._vel[:, :2] / cfg.speed_mps
         self._prev_action = -1  # none yet: the one-hot part of the observation is all zeros
         self._limit_r = cfg.half_size_m - cfg.drone_radius_m
+        self.full_info = True
+        """False: a step's info holds only ``reward_terms``, ``goal_reached`` and ``termination_reason``
+        (resets still give the full info). The trainer's vector env needs no more, and building the
+        state's copies costs about a tenth of a step."""
 
     # --- arena -----------------------------------------------------------------------------------
 
@@ -252,34 +262,38 @@ class SAREnv(gym.Env):
         if self._done:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         # Plain ints skip Discrete.contains, whose dtype checks are slow for a per-step check.
-        if not (type(action) in _INT_TYPES and 0 <= action < self.action_space.n) \
+        if not (type(action) in _INT_TYPES and 0 <= action < self._n_actions) \
                 and not self.action_space.contains(action):
             raise ValueError(f"action must be an integer in [0, {self.action_space.n}), got {action!r}")
         cfg = self.config
         a = int(action)
-        dt = cfg.dt
         self._prev_action = a
         if cfg.action_set != "body9":
-            vel = self._vel[a]
+            move = self._displacement[a]  # the constant velocity held for action_repeat physics steps, times dt
+            heading_step = self._heading_step[a]
         else:
             c, s = math.cos(self._yaw), math.sin(self._yaw)
             bx, by, bz = self._vel[a]
             vel = np.array([c * bx - s * by, s * bx + c * by, bz])
-            self._yaw = _wrap(self._yaw + BODY9_YAW[a] * math.radians(cfg.yaw_rate_dps) * dt)
+            move, heading_step = vel * self._dt, 0.4 * vel[:2] / cfg.speed_mps
+            self._yaw = _wrap(self._yaw + BODY9_YAW[a] * math.radians(cfg.yaw_rate_dps) * self._dt)
         old = self._pos
-        new = old + vel * dt  # constant velocity held for action_repeat physics steps
-        new[2] = min(max(new[2], cfg.altitude_band_m[0]), cfg.altitude_band_m[1])
+        new = old + move
+        if move[2]:
+            new[2] = min(max(new[2], cfg.altitude_band_m[0]), cfg.altitude_band_m[1])
         self._pos = new
-        if vel[0] or vel[1]:
+        if move[0] or move[1]:
             # The camera looks where the drone has been going (a moving average of its heading).
-            self._heading_vec = 0.6 * self._heading_vec + 0.4 * vel[:2] / cfg.speed_mps
+            self._heading_vec = 0.6 * self._heading_vec + heading_step
         self.sim.move_drone(new, self._yaw)
         self._steps += 1
 
-        out_of_bounds = max(abs(new[0]), abs(new[1])) >= self._limit_r
-        collision = (not out_of_bounds) and bool(self.sim.drone_contacts())
+        x, y = new[0], new[1]
+        out_of_bounds = max(abs(x), abs(y)) >= self._limit_r
+        collision = (not out_of_bounds) and self.sim.drone_touches()
         self._lidar = self.lidar.scan(new, self._yaw)
-        dist = _norm(self._goal_delta())
+        delta = self._goal_delta()
+        dist = _norm(delta)
         flat = 2 if cfg.planar_goal_distance else 3
         success = (not collision and not out_of_bounds
                    and _segment_distance(old[:flat], new[:flat], self._goal[:flat]) < cfg.goal_radius_m)
@@ -298,7 +312,7 @@ class SAREnv(gym.Env):
 
         terminated = (success and cfg.terminate_on_goal) or collision or out_of_bounds
         truncated = (not terminated) and self._limit is not None and self._steps >= self._limit
-        info = self._info()
+        info = self._info(delta, dist) if self.full_info else {}
         info["reward_terms"] = terms
         info["goal_reached"] = success
         if terminated or truncated:
@@ -307,7 +321,7 @@ class SAREnv(gym.Env):
                                           else "out_of_bounds" if out_of_bounds else "timeout")
         if self.render_mode == "human":
             self._follow_camera()
-        return self._observation(), float(reward), terminated, truncated, info
+        return self._observation(delta, dist), float(reward), terminated, truncated, info
 
     def render(self):
         if self.render_mode == "rgb_array":
@@ -374,10 +388,12 @@ class SAREnv(gym.Env):
             delta[2] = 0.0
         return delta
 
-    def _observation(self) -> np.ndarray:
+    def _observation(self, delta: np.ndarray | None = None, dist: float | None = None) -> np.ndarray:
+        """The observation; ``delta`` (w_t - p_t) and its norm ``dist`` when the caller has them."""
         cfg = self.config
-        delta = self._goal_delta()
-        dist = math.sqrt(float(delta @ delta))
+        if delta is None:
+            delta = self._goal_delta()
+            dist = _norm(delta)
         bearing = _wrap(math.atan2(delta[1], delta[0]) - self._yaw)
         n = cfg.n_rays
         obs = np.zeros(n + 1 + self._n_bearing + self._n_prev, dtype=np.float32)
@@ -391,9 +407,11 @@ class SAREnv(gym.Env):
             obs[n + 1 + self._n_bearing + self._prev_action] = 1.0
         return obs
 
-    def _info(self) -> dict[str, Any]:
-        delta = self._goal_delta()
-        dist = _norm(delta)
+    def _info(self, delta: np.ndarray | None = None, dist: float | None = None) -> dict[str, Any]:
+        """The info dict; ``delta`` (w_t - p_t) and its norm ``dist`` when the caller has them."""
+        if delta is None:
+            delta = self._goal_delta()
+            dist = _norm(delta)
         return {
             "position": self._pos.copy(),
             "orientation": np.array([0.0, 0.0, math.sin(self._yaw / 2), math.cos(self._yaw / 2)]),
@@ -480,9 +498,12 @@ def _wrap(angle: float) -> float:
 
 
 def _segment_distance(a: np.ndarray, b: np.ndarray, point: np.ndarray) -> float:
-    """Distance from ``point`` to the segment a-b: success is tested on the whole flown step."""
-    ab = b - a
-    denom = float(ab @ ab)
-    t = 0.0 if denom == 0 else min(max(float((point - a) @ ab) / denom, 0.0), 1.0)
-    closest = a + t * ab
-    return _norm(point - closest)
+    """Distance from ``point`` to the segment a-b: success is tested on the whole flown step.
+
+    In plain floats (2 or 3 coordinates): several times faster than numpy on vectors this short.
+    """
+    a, b, point = a.tolist(), b.tolist(), point.tolist()
+    ab = [bi - ai for ai, bi in zip(a, b)]
+    denom = sum(u * u for u in ab)
+    t = 0.0 if denom == 0 else min(max(sum((pi - ai) * u for pi, ai, u in zip(point, a, ab)) / denom, 0.0), 1.0)
+    return math.sqrt(sum((pi - (ai + t * u)) ** 2 for pi, ai, u in zip(point, a, ab)))

@@ -14,10 +14,14 @@ under 1 ms for an env step, so the env renders only on request.
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass
 
 import numpy as np
 import pybullet as p
+
+
+_HIT_FRACTION = operator.itemgetter(2)  # rayTestBatch's hit: (body, link, fraction, position, normal)
 
 
 class Lidar:
@@ -49,7 +53,7 @@ class Lidar:
         starts = position + self._start_offsets
         ends = position + self._end_offsets
         hits = p.rayTestBatch(starts.tolist(), ends.tolist(), physicsClientId=self.client)
-        fraction = np.array([h[2] for h in hits])
+        fraction = np.fromiter(map(_HIT_FRACTION, hits), dtype=np.float64, count=self.n_rays)
         return self.start_offset + fraction * (self.max_range - self.start_offset)
 
 

@@ -73,6 +73,7 @@ class Simulator:
         self.drone: int = -1
         self.victims: list[int] = []
         self.world: World | None = None
+        self._quat_yaw, self._quat = 0.0, _yaw_quat(0.0)
 
     # --- building ------------------------------------------------------------------------------
 
@@ -153,7 +154,14 @@ class Simulator:
     # --- the drone -----------------------------------------------------------------------------
 
     def move_drone(self, position: Sequence[float], yaw: float = 0.0) -> None:
-        p.resetBasePositionAndOrientation(self.drone, list(position), _yaw_quat(yaw), physicsClientId=self.client)
+        if yaw != self._quat_yaw:  # the quaternion is kept until the yaw changes (never, with xy5 and xyz7)
+            self._quat, self._quat_yaw = _yaw_quat(yaw), yaw
+        p.resetBasePositionAndOrientation(self.drone, list(position), self._quat, physicsClientId=self.client)
+
+    def drone_touches(self) -> bool:
+        """Whether the drone touches anything now (one collision pass, no dynamics)."""
+        p.performCollisionDetection(physicsClientId=self.client)
+        return bool(p.getContactPoints(bodyA=self.drone, physicsClientId=self.client))
 
     def drone_contacts(self) -> list[int]:
         """Bodies the drone touches now (one collision pass, no dynamics)."""

@@ -25,6 +25,9 @@ from rl_sar.config import MAX_EPISODE_STEPS, EnvConfig
 from rl_sar.env.sar_env import SAREnv
 
 
+VECTOR_MODES = ("sync", "lean", "worker", "async")
+
+
 def make_env(config: EnvConfig | None = None, max_episode_steps: int | None = None, camera: bool = True) -> SAREnv:
     """One bare ``SAREnv`` (no wrappers): the step limit is enforced by the env itself.
 
@@ -35,6 +38,10 @@ def make_env(config: EnvConfig | None = None, max_episode_steps: int | None = No
         import dataclasses
         cfg = dataclasses.replace(cfg, max_episode_steps=max_episode_steps or MAX_EPISODE_STEPS)
     return SAREnv(cfg, camera=camera)
+
+
+LEAN_INFO_KEYS = {"reward_terms", "goal_reached", "termination_reason"}
+"""The step info keys an ``SAREnv`` with ``full_info=False`` still gives."""
 
 
 class KeepInfo(gym.Wrapper):
@@ -49,6 +56,8 @@ class KeepInfo(gym.Wrapper):
     def __init__(self, env: gym.Env, keys: Sequence[str]) -> None:
         super().__init__(env)
         self.keys = tuple(keys)
+        if set(self.keys) <= LEAN_INFO_KEYS and isinstance(env.unwrapped, SAREnv):
+            env.unwrapped.full_info = False  # nothing else is passed on, so the env need not build it
 
     def _filter(self, info: dict) -> dict:
         return {k: info[k] for k in self.keys if k in info}
@@ -72,7 +81,7 @@ def make_kept_env(config: EnvConfig | None, max_episode_steps: int | None,
 def make_vector_env(
     n: int,
     config: EnvConfig | None = None,
-    mode: Literal["sync", "worker", "async"] = "sync",
+    mode: Literal["sync", "lean", "worker", "async"] = "sync",
     max_episode_steps: int | None = None,
     info_keys: Sequence[str] | None = None,
     n_workers: int = 1,
@@ -83,15 +92,19 @@ def make_vector_env(
     Seed them with ``vec.reset(seed=s)``: sub-env i gets seed s + i, so each
     starts in its own arena and draws its own later arenas from its own rng.
     ``info_keys``: keep only these info keys (all when None); see :class:`KeepInfo`.
-    ``mode``: ``sync`` (gymnasium's SyncVectorEnv, all in this process), ``worker``
+    ``mode``: ``sync`` (gymnasium's SyncVectorEnv, all in this process), ``lean``
+    (:class:`~rl_sar.env.lean_vector.LeanVectorEnv`: the same in one plain loop, faster), ``worker``
     (:class:`~rl_sar.env.worker_vector.WorkerVectorEnv`: the envs in ``n_workers``
     processes, observations in shared memory) or ``async`` (gymnasium's AsyncVectorEnv,
     one process per env). ``camera=False``: LiDAR-only envs (the trainer's; see :class:`SAREnv`).
     """
     if n <= 0:
         raise ValueError(f"n must be > 0, got {n}")
-    if mode not in ("sync", "worker", "async"):
-        raise ValueError(f"mode must be 'sync', 'worker' or 'async', got {mode!r}")
+    if mode not in VECTOR_MODES:
+        raise ValueError(f"mode must be one of {', '.join(repr(m) for m in VECTOR_MODES)}, got {mode!r}")
+    if mode == "lean":
+        from rl_sar.env.lean_vector import LeanVectorEnv
+        return LeanVectorEnv(n, config, max_episode_steps, info_keys, camera=camera)
     if mode == "worker":
         from rl_sar.env.worker_vector import WorkerVectorEnv
         return WorkerVectorEnv(n, config, max_episode_steps, info_keys, n_workers=n_workers, camera=camera)

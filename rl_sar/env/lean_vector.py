@@ -1,0 +1,103 @@
+"""``LeanVectorEnv``: N ``SAREnv``s stepped in one plain loop, with nothing around each step.
+
+Why not ``SyncVectorEnv``. Around every sub-env's step it iterates the action space, merges every
+info key into arrays, and concatenates the observations through the space's generic code: about
+25 us per sub-env step, a sixth of this env's step (``bench/env_throughput.py``). Here a vector
+step is a loop of ``SAREnv.step`` calls writing into one preallocated observation array; the infos
+are cut down to ``info_keys`` at the source (``SAREnv.full_info``), so the env does not build the
+state's copies that would be thrown away.
+
+Why not N arenas in one PyBullet client, one ``rayTestBatch`` for all 36 x N rays and one collision
+pass: measured on a 2-core CPU it does not pay here. A ray costs the same alone or batched (about
+1.3 us); one collision pass over 4 arenas took 31 us, against 4 us per pass in a client of its
+own; arenas that overlap in space, kept apart by collision filter bits, made each ray about three
+times dearer; and arenas placed side by side broke exactness, because Bullet's ray cast against
+boxes and cylinders iterates to a tolerance whose rounding depends on where the shape stands (LiDAR
+readings differed in the fifth digit, and a grazing ray hit in one place and missed in the other).
+
+The contract is ``SyncVectorEnv``'s with ``AutoresetMode.SAME_STEP`` (a test compares the two step
+by step, autoresets included): the same spaces; the reset observation where an episode ended, its
+last one in ``info["final_obs"]`` and its info in ``info["final_info"]``; sub-env i of
+``reset(seed=s)`` gets seed ``s + i``.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Optional, Sequence
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from rl_sar.config import EnvConfig
+
+
+class LeanVectorEnv(VectorEnv):
+    """``n`` ``make_kept_env`` envs (LiDAR-only unless ``camera``) stepped in one loop."""
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
+
+    def __init__(self, n: int, config: EnvConfig | None = None, max_episode_steps: int | None = None,
+                 info_keys: Sequence[str] | None = None, camera: bool = False) -> None:
+        from rl_sar.env.vector import make_kept_env
+
+        if n <= 0:
+            raise ValueError(f"n must be > 0, got {n}")
+        self.num_envs = n
+        self.envs = []
+        try:
+            for _ in range(n):
+                self.envs.append(make_kept_env(config, max_episode_steps, info_keys, camera))
+        except BaseException:
+            for env in self.envs:
+                env.close()
+            raise
+        first = self.envs[0]
+        self.single_observation_space = first.observation_space
+        self.single_action_space = first.action_space
+        self.observation_space = batch_space(first.observation_space, n)
+        self.action_space = batch_space(first.action_space, n)
+        self._obs = np.zeros((n,) + first.observation_space.shape, dtype=first.observation_space.dtype)
+        self._closed = False
+
+    def reset(self, *, seed: int | list[int | None] | None = None, options: Optional[dict[str, Any]] = None):
+        if seed is None:
+            seeds: list[int | None] = [None] * self.num_envs
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed: a list of {self.num_envs} seeds (one per env), got {len(seeds)}")
+        infos: dict[str, Any] = {}
+        for i, (env, s) in enumerate(zip(self.envs, seeds)):
+            self._obs[i], info = env.reset(seed=s, options=options)
+            infos = self._add_info(infos, info, i)
+        return self._obs.copy(), infos
+
+    def step(self, actions):
+        actions = np.asarray(actions)
+        if actions.shape != (self.num_envs,):
+            raise ValueError(f"actions must have shape ({self.num_envs},), got {actions.shape}")
+        rewards = np.zeros(self.num_envs)
+        terminated = np.zeros(self.num_envs, dtype=bool)
+        truncated = np.zeros(self.num_envs, dtype=bool)
+        infos: dict[str, Any] = {}
+        for i, (env, action) in enumerate(zip(self.envs, actions.tolist())):
+            obs, rewards[i], terminated[i], truncated[i], info = env.step(action)
+            if terminated[i] or truncated[i]:
+                infos = self._add_info(infos, {"final_obs": obs, "final_info": info}, i)
+                obs, info = env.reset()
+            self._obs[i] = obs
+            if info:
+                infos = self._add_info(infos, info, i)
+        return self._obs.copy(), rewards, terminated, truncated, infos
+
+    def close_extras(self, **kwargs) -> None:
+        if not self._closed:
+            self._closed = True
+            for env in self.envs:
+                env.close()
+
+
+__all__ = ["LeanVectorEnv"]
