@@ -8,20 +8,21 @@ Cases
   200-step limit, LiDAR only, no renderer), random actions, resets and arena builds included. Also
   shown: the same run excluding the time spent building arenas, and excluding every reset (step()
   alone); and ``env with camera``, the mission env (``make_env()``: the renderer and visual shapes).
-- ``vec sync/worker/async N``: ``make_vector_env(N, mode, camera=False)`` (SAME_STEP autoreset), random actions; env
-  steps/s counts every sub-env's step. ``worker`` is the trainer's default (all N envs in one worker
+- ``vec sync/lean/worker/async N``: ``make_vector_env(N, mode, camera=False)`` (SAME_STEP autoreset), random
+  actions; env steps/s counts every sub-env's step. ``lean`` is the envs in one plain loop
+  (``LeanVectorEnv``: no SyncVectorEnv bookkeeping, infos trimmed at the source). ``worker`` is the trainer's default (all N envs in one worker
   process, ``n_workers=1``); ``vec worker N, 2 workers`` splits them over two (``n_workers=2``). Here
   ``vec.step`` waits for every step, so a worker's round trip is all cost; in training the learner's
   gradient steps run during it (``bench/train_profile.py`` measures that).
   ``training infos``: the vector env as the trainer builds it (infos cut down to termination_reason),
-  ``worker`` (today's trainer) and ``sync`` (the trainer before the worker mode).
+  ``worker`` and ``lean`` (the trainer's modes) and ``sync`` (the trainer before them).
 - ``floor``: the simulator alone in the same arena (a client without the renderer, as training's):
   move the drone's sphere with ``resetBasePositionAndOrientation`` and cast 36 rays with one
   ``rayTestBatch`` (inputs prepared in advance), from free points of the arena. No env can be faster.
 - camera frames/s (320x240 and 160x120, ER_TINY_RENDERER) and the arena build time (generate_world +
   Simulator.build, with and without the renderer) in default arenas.
 
-Targets: one env >= 0.7 x floor (aim 0.8); the training vector env (4 envs) >= 1.0 x one env per step.
+Targets: one env >= 0.7 x floor (aim 0.8); the training vector env (4 envs, lean) >= 1.0 x one env per step.
 
     python bench/env_throughput.py                 # about 2 minutes
     python bench/env_throughput.py --reps 5 --seconds 5
@@ -191,7 +192,7 @@ def main(argv: list[str] | None = None) -> None:
     camera_env, camera_build_stats = timed_env(camera=True)
     env_actions = rng.integers(0, env.action_space.n, size=100_000)
 
-    modes = ["sync"] + ([] if args.no_worker else ["worker"]) + ([] if args.no_async else ["async"])
+    modes = ["sync", "lean"] + ([] if args.no_worker else ["worker"]) + ([] if args.no_async else ["async"])
     vecs = {}  # case name -> (vector env, its random actions)
 
     def add_vec(name: str, n: int, **kwargs) -> None:
@@ -206,7 +207,7 @@ def main(argv: list[str] | None = None) -> None:
             for n in TWO_WORKER_SIZES:
                 add_vec(f"vec worker {n}, 2 workers", n, mode="worker", n_workers=2)
     # The vector env as the trainer builds it: infos cut down to termination_reason (KeepInfo).
-    training_modes = ["sync"] + ([] if args.no_worker else ["worker"])
+    training_modes = ["sync", "lean"] + ([] if args.no_worker else ["worker"])
     for mode in training_modes:
         add_vec(f"vec {mode} 4 training infos", 4, mode=mode, info_keys=("termination_reason",))
 
@@ -285,7 +286,9 @@ def main(argv: list[str] | None = None) -> None:
           f"excl. arena builds {res.median('env excl. arena builds') / floor:.2f}; "
           f"step() alone {res.median('env step() alone (excl. all resets)') / floor:.2f}")
     print(f"vec sync 4 / one env = {res.median('vec sync 4') / one_env:.2f} per env step with full infos, "
-          f"{res.median('vec sync 4 training infos') / one_env:.2f} as the old trainer built it (target >= 1.0)")
+          f"{res.median('vec sync 4 training infos') / one_env:.2f} as the old trainer built it")
+    print(f"vec lean 4 / one env = {res.median('vec lean 4') / one_env:.2f} per env step with full infos, "
+          f"{res.median('vec lean 4 training infos') / one_env:.2f} as training builds it (target >= 1.0)")
     if not args.no_worker:
         print(f"vec worker 4 / one env = {res.median('vec worker 4') / one_env:.2f} per env step with full infos, "
               f"{res.median('vec worker 4 training infos') / one_env:.2f} as training builds it (waiting for "

@@ -21,6 +21,8 @@ step budget (``timeout``).
 The pure-RL baseline (``planner="none"`` in the evaluation) runs through the same loop with
 :class:`BoundaryOnly` in place of the navigator: the one target is the boundary point in the
 story's direction, with no waypoints, no lateral search and no stuck resolution.
+
+One file of a little over 450 lines: the loop and its four parts read best side by side.
 """
 
 from __future__ import annotations
@@ -62,8 +64,8 @@ class MissionConfig:
     """Every other camera check looks along the mission's direction instead of the direction of travel (a gimbal): the lateral pattern turns the drone sideways, and a victim ahead is then still seen at once."""
     coverage_range_m: float = 25.0
     """Range of the camera footprint counted as observed (the detector still finds a victim there), m."""
-    shield: bool = False
-    """Fly through the LiDAR shield (``rl_sar.shield``): the greedy action among those that keep the drone ``shield_margin_m`` clear of every LiDAR hit."""
+    shield: bool = True
+    """Fly through the LiDAR shield (``rl_sar.shield``): the greedy action among those that keep the drone ``shield_margin_m`` clear of every LiDAR hit (false: the DQN alone)."""
     shield_margin_m: float = 0.1
     """Clearance the shield keeps beyond the drone's radius, m."""
 

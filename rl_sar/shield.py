@@ -1,10 +1,11 @@
 """A LiDAR shield: the greedy action among those that keep the drone clear of what its LiDAR sees.
 
-Why a mission needs one. The DQN collides in about 0.7 % of its 3-10 m test episodes, which
-last about 30 steps: a hazard of roughly 2e-4 per step. A search mission flies 500-1500 steps,
-so the same policy crashes in several per cent of missions even though, step for step, it is as
-careful as in training. No amount of tuning in the range we measured moves a learned policy's
-hazard by the tenfold that would need; a hard rule on the same sensor does.
+Why a mission needs one. The shipped DQN collides in 0.7 % of its 3-10 m test episodes, which
+last about 30 steps: a hazard of roughly 2e-4 per step. A search mission flies about 200 steps
+(up to 1,500) and hands the DQN 15-30 targets, some of them next to obstacles, so the same policy
+crashes in several per cent of missions (7 % of 160 measured) while, step for step, it is as careful
+as in training. Getting missions under 2 % would take a learned hazard several times smaller than
+any training change we measured gave; a hard rule on the same sensor does it (0 of 160).
 
 The rule, one step ahead. Each action moves the drone by a known displacement ``delta_a`` in one
 step (0.3 m by default). The last LiDAR scan gives the points ``h_i`` where the rays hit something
@@ -31,7 +32,7 @@ import math
 import numpy as np
 
 from rl_sar.config import EnvConfig
-from rl_sar.env.actions import ACTION_VELOCITIES
+from rl_sar.env.actions import ACTION_NAMES, ACTION_VELOCITIES
 
 
 def action_displacements(config: EnvConfig, yaw: float = 0.0) -> np.ndarray:
@@ -68,16 +69,19 @@ def safe_actions(ranges: np.ndarray, angles: np.ndarray, displacements: np.ndarr
 class LidarShield:
     """Masks the actions :func:`safe_actions` rejects before the greedy choice.
 
-    ``policy`` must expose ``q_values(obs)`` (as :class:`rl_sar.dqn.network.NumpyGreedyPolicy` does);
-    ``env`` is the :class:`rl_sar.env.sar_env.SAREnv` being flown, whose last scan it reads.
+    ``policy``: with ``q_values(obs)`` (as :class:`rl_sar.dqn.network.NumpyGreedyPolicy`), the shield
+    flies the best safe action; any other policy (a scripted pilot) is called for its action, and an
+    unsafe one becomes hover. ``env`` is the :class:`rl_sar.env.sar_env.SAREnv` being flown, whose
+    last scan it reads.
     """
 
     def __init__(self, policy, env, margin_m: float) -> None:
-        if not hasattr(policy, "q_values"):
-            raise TypeError(f"the LiDAR shield needs a policy with q_values(obs), got {type(policy).__name__}")
+        if not callable(policy) and not hasattr(policy, "q_values"):
+            raise TypeError(f"the LiDAR shield needs a policy (obs -> actions), got {type(policy).__name__}")
         if not margin_m >= 0:
             raise ValueError(f"the shield's margin must be >= 0 m, got {margin_m!r}")
         self.policy, self.env, self.margin_m = policy, env, float(margin_m)
+        self.hover = ACTION_NAMES[env.config.action_set].index("hover")
         self.vetoes = 0
         """Steps on which the greedy action was unsafe and another was flown."""
 
@@ -89,9 +93,15 @@ class LidarShield:
                             cfg.lidar_range_m, cfg.drone_radius_m + self.margin_m)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
-        """The shielded greedy action for the env's current observation ``obs`` (1, obs_dim)."""
-        q = np.asarray(self.policy.q_values(obs), dtype=np.float64).reshape(-1)
+        """The shielded action for the env's current observation ``obs`` (1, obs_dim)."""
         safe = self.safe()
+        if not hasattr(self.policy, "q_values"):
+            action = int(np.asarray(self.policy(obs)).reshape(-1)[0])
+            if safe[action]:
+                return np.array([action])
+            self.vetoes += 1
+            return np.array([self.hover])
+        q = np.asarray(self.policy.q_values(obs), dtype=np.float64).reshape(-1)
         greedy = int(np.argmax(q))
         if safe[greedy]:
             return np.array([greedy])

@@ -90,11 +90,32 @@ def test_without_the_shield_the_pilot_flies_into_the_wall_and_with_it_it_does_no
     assert shielded.positions[:, 1].max() > 30.0
 
 
-def test_the_shield_needs_q_values_and_a_valid_margin():
+def test_a_scripted_pilot_without_q_values_is_held_back_by_hovering(monkeypatch):
+    class EastOnly:
+        def __call__(self, obs):
+            return np.array([1])
+
+    def reset_in_wall_world(self, start, victims, arena_seed):
+        _, info = self.env.reset(options={"world": wall_world(), "start": start, "goal": start})
+        return info["position"].copy()
+
+    monkeypatch.setattr(MissionController, "_reset", reset_in_wall_world)
+    env = SAREnv(EnvConfig(terminate_on_goal=False, max_episode_steps=400, arena_every=10**6))
+    try:
+        controller = MissionController(env, EastOnly(), MissionConfig(max_steps=60, shield=True))
+        result = controller.run(BoundaryOnly(), "search east for a missing hiker", (0.0, 0.0, 1.5), [], None)
+    finally:
+        env.close()
+    assert result.outcome == "timeout" and result.shield_vetoes > 40
+    assert result.positions[:, 0].max() <= 2.8 - 0.3 - 0.1 + 1e-9
+    assert set(result.actions) == {1, 0}  # east until the wall is near, then hover
+
+
+def test_the_shield_needs_a_policy_and_a_valid_margin():
     env = SAREnv(EnvConfig(obstacle_density=0.0), camera=False)
     try:
-        with pytest.raises(TypeError, match="q_values"):
-            LidarShield(lambda obs: np.array([0]), env, 0.1)
+        with pytest.raises(TypeError, match="policy"):
+            LidarShield(42, env, 0.1)
         with pytest.raises(ValueError, match="margin"):
             LidarShield(EastPilot(), env, -0.5)
     finally:

@@ -169,6 +169,7 @@ class SAREnv(gym.Env):
         self._n_actions = n_actions
         self._displacement = self._vel * self._dt  # world-frame move of each action over one step (xyz7, xy5)
         self._heading_step = 0.4 * self._vel[:, :2] / cfg.speed_mps
+        self._segment_reach = cfg.goal_radius_m + float(np.abs(self._vel).sum(axis=1).max()) * self._dt + 1e-9
         self._prev_action = -1  # none yet: the one-hot part of the observation is all zeros
         self._limit_r = cfg.half_size_m - cfg.drone_radius_m
         self.full_info = True
@@ -295,7 +296,9 @@ class SAREnv(gym.Env):
         delta = self._goal_delta()
         dist = _norm(delta)
         flat = 2 if cfg.planar_goal_distance else 3
-        success = (not collision and not out_of_bounds
+        # The segment test only where it can succeed: the segment's points lie within one step of new,
+        # so beyond goal_radius + a step from the goal none of them is within goal_radius of it.
+        success = (not collision and not out_of_bounds and dist < self._segment_reach
                    and _segment_distance(old[:flat], new[:flat], self._goal[:flat]) < cfg.goal_radius_m)
 
         nearest = float(self._lidar.min())
