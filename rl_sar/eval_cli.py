@@ -158,7 +158,9 @@ def _main(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     print()
     print(f"story: {metrics['story'] if isinstance(metrics['story'], str) else args.story_template}")
     planned = "" if not metrics.get("partial") else f" of {metrics['episodes_planned']} (stopped early)"
-    print(f"planner: {args.planner}   episodes: {metrics['episodes']}{planned}   checkpoint: {metrics['checkpoint']}")
+    shield = f"on ({mission_cfg.shield_margin_m:g} m)" if mission_cfg.shield else "off (the DQN alone)"
+    print(f"planner: {args.planner}   episodes: {metrics['episodes']}{planned}   LiDAR shield: {shield}   "
+          f"checkpoint: {metrics['checkpoint']}")
     print(format_table(columns))
     if metrics.get("fallbacks"):
         print(f"note: {metrics['fallbacks']} LLM answers were replaced by the offline plan (see llm_calls.jsonl)")

@@ -25,7 +25,9 @@ def test_eval_py_smoke_run_writes_the_whole_contract(tmp_path, checkpoint):
         capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert "success rate" in proc.stdout
+    assert "LiDAR shield: on (0.1 m)" in proc.stdout  # missions fly through the shield unless told not to
     metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["mission"]["shield"] is True
     for key in METRICS_KEYS:
         assert key in metrics, key
     assert metrics["invalid_waypoints_executed"] == 0
@@ -37,6 +39,7 @@ def test_eval_py_smoke_run_writes_the_whole_contract(tmp_path, checkpoint):
         for key in ("outcome", "positions", "actions", "rewards", "waypoints", "victim", "start", "steps"):
             assert key in ep
         assert len(ep["positions"]) == ep["steps"] + 1 == len(ep["actions"]) + 1
+        assert ep["shield_vetoes"] >= 0
     calls = [json.loads(l) for l in (out / "llm_calls.jsonl").read_text().splitlines()]
     assert calls and all("verdict" in c and "latency_s" in c for c in calls)
     for name in ("trajectories_2d.png", "trajectory_3d.png", "llm_latency_hist.png"):
@@ -71,3 +74,16 @@ def test_unreachable_llm_server_falls_back_and_says_so(tmp_path, checkpoint):
     metrics = json.loads((tmp_path / "o" / "metrics.json").read_text())
     assert metrics["fallbacks"] >= 1 and metrics["invalid_waypoints_executed"] == 0
     assert "fall" in (proc.stdout + proc.stderr).lower()
+
+
+def test_shield_false_flies_the_dqn_alone_and_says_so(tmp_path, checkpoint):
+    out = tmp_path / "out"
+    proc = subprocess.run(
+        [sys.executable, str(REPO / "eval.py"), "--story", "search south for a missing hiker", "--episodes", "1",
+         "--max-steps", "60", "--checkpoint", checkpoint, "--out", str(out), "--no-progress", "--no-figures",
+         "--shield", "false"], capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert "LiDAR shield: off (the DQN alone)" in proc.stdout
+    assert json.loads((out / "metrics.json").read_text())["mission"]["shield"] is False
+    episode = json.loads((out / "episodes.jsonl").read_text().splitlines()[0])
+    assert episode["shield_vetoes"] == 0
