@@ -27,25 +27,9 @@ the planner what to do, as for any other stuck drone.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from rl_sar.config import EnvConfig
-from rl_sar.env.actions import ACTION_NAMES, ACTION_VELOCITIES
-
-
-def action_displacements(config: EnvConfig, yaw: float = 0.0) -> np.ndarray:
-    """Planar world-frame displacement (n_actions, 2) of each action over one step, m.
-
-    With ``body9`` the velocities are in the body frame and are turned by ``yaw``; the other
-    sets are world-frame. Altitude moves and yaw turns do not move the drone in the plane.
-    """
-    v = ACTION_VELOCITIES[config.action_set][:, :2] * (config.speed_mps * config.dt)
-    if config.action_set != "body9":
-        return v
-    c, s = math.cos(yaw), math.sin(yaw)
-    return np.stack([c * v[:, 0] - s * v[:, 1], s * v[:, 0] + c * v[:, 1]], axis=1)
+from rl_sar.env.actions import ACTION_NAMES
 
 
 def safe_actions(ranges: np.ndarray, angles: np.ndarray, displacements: np.ndarray, max_range: float,
@@ -53,7 +37,8 @@ def safe_actions(ranges: np.ndarray, angles: np.ndarray, displacements: np.ndarr
     """Which actions keep the drone clear of the LiDAR's hits (bool, one per action).
 
     ``ranges``: the last scan, m; ``angles``: each ray's world-frame bearing, rad; a ray whose range
-    is ``max_range`` hit nothing. ``min_clearance``: the drone's radius plus the margin, m.
+    is ``max_range`` hit nothing; ``displacements``: each action's planar move over one step, (n, 2) m
+    (``SAREnv.action_displacements``); ``min_clearance``: the drone's radius plus the margin, m.
     """
     ranges = np.asarray(ranges, float)
     hit = ranges < max_range - 1e-6
@@ -87,9 +72,7 @@ class LidarShield:
 
     def safe(self) -> np.ndarray:
         cfg = self.env.config
-        angles = self.env.lidar_angles
-        # Ray 0 points along the body's +x axis, so its world bearing is the body's yaw.
-        return safe_actions(self.env.lidar_ranges, angles, action_displacements(cfg, float(angles[0])),
+        return safe_actions(self.env.lidar_ranges, self.env.lidar_angles, self.env.action_displacements(),
                             cfg.lidar_range_m, cfg.drone_radius_m + self.margin_m)
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:

@@ -272,6 +272,16 @@ def test_success_terminates(post_env):
     assert steps[-1][4]["goal_reached"] and not any(info["goal_reached"] for *_, info in steps[:-1])
 
 
+def test_a_step_that_passes_the_goal_succeeds_though_it_ends_outside_it(post_env):
+    # The goal lies 0.49 m off the line flown: the step from x = 1.2 to 1.5 passes it at 0.49 m (inside
+    # the 0.5 m radius) while both of its ends lie sqrt(0.15^2 + 0.49^2) = 0.512 m from it.
+    post_env.reset(options={"world": scene(), "start": (0.0, 0.0), "goal": (1.35, 0.49)})
+    steps = run(post_env, [PX] * 10)
+    assert len(steps) == 5
+    assert_last_step_only(steps, "success", terminated=True)
+    assert steps[-1][4]["distance"] == pytest.approx(math.hypot(0.15, 0.49)) and steps[-1][4]["distance"] > 0.5
+
+
 def test_reaching_the_goal_need_not_end_the_episode():
     env = SAREnv(dataclasses.replace(EMPTY, terminate_on_goal=False, max_episode_steps=50))
     try:

@@ -30,6 +30,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from rl_sar.config import EnvConfig
+from rl_sar.env.vector import make_kept_env, vector_seeds
 
 
 class LeanVectorEnv(VectorEnv):
@@ -39,8 +40,6 @@ class LeanVectorEnv(VectorEnv):
 
     def __init__(self, n: int, config: EnvConfig | None = None, max_episode_steps: int | None = None,
                  info_keys: Sequence[str] | None = None, camera: bool = False) -> None:
-        from rl_sar.env.vector import make_kept_env
-
         if n <= 0:
             raise ValueError(f"n must be > 0, got {n}")
         self.num_envs = n
@@ -61,16 +60,8 @@ class LeanVectorEnv(VectorEnv):
         self._closed = False
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: Optional[dict[str, Any]] = None):
-        if seed is None:
-            seeds: list[int | None] = [None] * self.num_envs
-        elif isinstance(seed, (int, np.integer)):
-            seeds = [int(seed) + i for i in range(self.num_envs)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"seed: a list of {self.num_envs} seeds (one per env), got {len(seeds)}")
         infos: dict[str, Any] = {}
-        for i, (env, s) in enumerate(zip(self.envs, seeds)):
+        for i, (env, s) in enumerate(zip(self.envs, vector_seeds(seed, self.num_envs))):
             self._obs[i], info = env.reset(seed=s, options=options)
             infos = self._add_info(infos, info, i)
         return self._obs.copy(), infos

@@ -273,9 +273,7 @@ class SAREnv(gym.Env):
             move = self._displacement[a]  # the constant velocity held for action_repeat physics steps, times dt
             heading_step = self._heading_step[a]
         else:
-            c, s = math.cos(self._yaw), math.sin(self._yaw)
-            bx, by, bz = self._vel[a]
-            vel = np.array([c * bx - s * by, s * bx + c * by, bz])
+            vel = _turn(self._vel[a], self._yaw)
             move, heading_step = vel * self._dt, 0.4 * vel[:2] / cfg.speed_mps
             self._yaw = _wrap(self._yaw + BODY9_YAW[a] * math.radians(cfg.yaw_rate_dps) * self._dt)
         old = self._pos
@@ -289,8 +287,7 @@ class SAREnv(gym.Env):
         self.sim.move_drone(new, self._yaw)
         self._steps += 1
 
-        x, y = new[0], new[1]
-        out_of_bounds = max(abs(x), abs(y)) >= self._limit_r
+        out_of_bounds = max(abs(new[0]), abs(new[1])) >= self._limit_r
         collision = (not out_of_bounds) and self.sim.drone_touches()
         self._lidar = self.lidar.scan(new, self._yaw)
         delta = self._goal_delta()
@@ -376,6 +373,15 @@ class SAREnv(gym.Env):
     def lidar_ranges(self) -> np.ndarray:
         """The last LiDAR scan, m."""
         return self._lidar.copy()
+
+    def action_displacements(self) -> np.ndarray:
+        """Planar world-frame move (n_actions, 2) of each action over one step from the current heading, m.
+
+        Altitude moves and yaw turns move the drone nowhere in the plane (the LiDAR shield reads this).
+        """
+        if self.config.action_set != "body9":
+            return self._displacement[:, :2].copy()
+        return _turn(self._vel, self._yaw)[:, :2] * self._dt
 
     @property
     def lidar_angles(self) -> np.ndarray:
@@ -493,6 +499,12 @@ _INT_TYPES = (int, np.int64)
 def _norm(v: np.ndarray) -> float:
     """np.linalg.norm of a 1-D vector, computed the same way (sqrt of v.dot(v)) without its overhead."""
     return math.sqrt(v.dot(v))
+
+
+def _turn(v: np.ndarray, yaw: float) -> np.ndarray:
+    """Body-frame vectors (..., 3) in the world frame: their x and y turned by ``yaw`` (rad)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.stack([c * v[..., 0] - s * v[..., 1], s * v[..., 0] + c * v[..., 1], v[..., 2]], axis=-1)
 
 
 def _wrap(angle: float) -> float:

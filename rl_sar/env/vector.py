@@ -19,6 +19,7 @@ from __future__ import annotations
 from typing import Literal, Sequence
 
 import gymnasium as gym
+import numpy as np
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
 
 from rl_sar.config import MAX_EPISODE_STEPS, EnvConfig
@@ -38,6 +39,18 @@ def make_env(config: EnvConfig | None = None, max_episode_steps: int | None = No
         import dataclasses
         cfg = dataclasses.replace(cfg, max_episode_steps=max_episode_steps or MAX_EPISODE_STEPS)
     return SAREnv(cfg, camera=camera)
+
+
+def vector_seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
+    """One reset seed per sub-env, as ``SyncVectorEnv`` hands them out: None for all, s + i from an int."""
+    if seed is None:
+        return [None] * n
+    if isinstance(seed, (int, np.integer)):
+        return [int(seed) + i for i in range(n)]
+    seeds = list(seed)
+    if len(seeds) != n:
+        raise ValueError(f"seed: a list of {n} seeds (one per env), got {len(seeds)}")
+    return seeds
 
 
 LEAN_INFO_KEYS = {"reward_terms", "goal_reached", "termination_reason"}

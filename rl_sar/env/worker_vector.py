@@ -161,14 +161,9 @@ class WorkerVectorEnv(VectorEnv):
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         if self._waiting:
             self.step_wait()
-        if seed is None:
-            seeds = [None] * self.num_envs
-        elif isinstance(seed, (int, np.integer)):
-            seeds = [int(seed) + i for i in range(self.num_envs)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != self.num_envs:
-                raise ValueError(f"reset got {len(seeds)} seeds for {self.num_envs} envs")
+        from rl_sar.env.vector import vector_seeds
+
+        seeds = vector_seeds(seed, self.num_envs)
         for conn in self._conns:
             conn.send(("reset", (seeds, options)))
         infos: dict[str, Any] = {}
