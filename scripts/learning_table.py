@@ -3,6 +3,7 @@
 
     python scripts/learning_table.py runs/learning/*_seed*            # every tested snapshot
     python scripts/learning_table.py runs/learning/*_seed* --steps 100000,300000,1000000
+    python scripts/learning_table.py runs/confirm/*_seed* --set confirm   # the confirmation set's rows
 
 One row per run, one column per step: test-set success rate, with the collision rate in
 brackets when it is not zero (the rows of each run's ``test.jsonl``; test the snapshots first
@@ -18,19 +19,22 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rl_sar.dqn.evaluate import latest_rows, read_test_rows  # noqa: E402
+from rl_sar.dqn.evaluate import HELD_OUT_SETS, latest_rows, read_test_rows  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("run_dirs", nargs="+", help="run directories with a test.jsonl")
     parser.add_argument("--steps", default="", help="comma-separated steps to show (default: every snapshot)")
+    parser.add_argument("--set", dest="held_out", choices=sorted(HELD_OUT_SETS), default="test",
+                        help="which held-out set's rows (test.jsonl or confirm.jsonl)")
     args = parser.parse_args(argv)
     runs = {}
     for d in args.run_dirs:
-        rows = [r for r in latest_rows(read_test_rows(d)).values() if r["checkpoint"].startswith("step_")]
+        rows = [r for r in latest_rows(read_test_rows(d, args.held_out)).values() if r["checkpoint"].startswith("step_")]
         if not rows:
-            print(f"{d}: no tested snapshots (run python -m rl_sar.dqn.evaluate {d} --snapshots)", file=sys.stderr)
+            print(f"{d}: no tested snapshots (run python -m rl_sar.dqn.evaluate {d} --snapshots --set {args.held_out})",
+                  file=sys.stderr)
             continue
         runs[d] = {r["step"]: r for r in rows}
     if not runs:

@@ -135,6 +135,35 @@ def test_same_seed_same_rollout_different_seed_different_arena():
 
 
 
+
+@pytest.mark.parametrize("action_set", ["xy5", "body9"])
+def test_step_into_writes_what_step_returns(action_set):
+    """The vector envs' step (observation into a row, no info) is step() to the bit, previous action included."""
+    cfg = dataclasses.replace(EnvConfig(action_set=action_set), arena_every=3, max_episode_steps=40)
+    a, b = SAREnv(cfg, camera=False), SAREnv(cfg, camera=False)
+    row = np.full(observation_size(cfg), 7.0, dtype=np.float32)  # garbage that must all be overwritten
+    rng = np.random.default_rng(4)
+    reasons = set()
+    try:
+        a.reset(seed=21)
+        b.reset(seed=21)
+        for t in range(300):
+            if t % 8 == 0:  # straight flights of 8 steps: they hit things
+                action = int(rng.integers(a.action_space.n))
+            obs, reward, terminated, truncated, info = a.step(action)
+            got = b.step_into(action, row)
+            assert got == (reward, terminated, truncated, info.get("termination_reason"))
+            assert obs.tobytes() == row.tobytes()
+            if terminated or truncated:
+                reasons.add(info["termination_reason"])
+                a.reset()
+                b.reset()
+                row[:] = 7.0
+        assert {"collision", "timeout"} <= reasons
+    finally:
+        a.close()
+        b.close()
+
 def test_a_lidar_only_env_flies_exactly_as_one_with_the_camera():
     """camera=False drops the renderer and the visual shapes; rays, contacts and so rollouts stay the same."""
     cfg = dataclasses.replace(EnvConfig(), arena_every=3, max_episode_steps=40)  # the dense default arena

@@ -27,8 +27,9 @@ def test_test_validation_and_training_arenas_never_overlap():
     cfg = TrainConfig()
     test = set(range(evaluate.TEST_SEED_BASE, evaluate.TEST_SEED_BASE + evaluate.SET_SPAN))
     val = set(range(evaluate.VALIDATION_SEED_BASE, evaluate.VALIDATION_SEED_BASE + evaluate.SET_SPAN))
-    assert not test & val
-    assert min(test | val) >= evaluate.TRAIN_SEED_LIMIT  # training arenas are drawn below this
+    confirm = set(range(evaluate.CONFIRM_SEED_BASE, evaluate.CONFIRM_SEED_BASE + evaluate.SET_SPAN))
+    assert not test & val and not confirm & (test | val)
+    assert min(test | val | confirm) >= evaluate.TRAIN_SEED_LIMIT  # training arenas are drawn below this
     assert evaluate.TEST_ARENAS <= evaluate.SET_SPAN and cfg.eval_arenas <= evaluate.SET_SPAN
     # the trainer's reset seeds (seed * 1000 + i, folded) and an env's own draws stay below the limit
     from rl_sar.env.sar_env import SAREnv
@@ -99,6 +100,18 @@ def test_test_run_appends_rows_once_and_the_cli_prints_them(tmp_path):
                           capture_output=True, text=True, timeout=120, cwd=REPO)
     assert proc.returncode == 0, proc.stderr
     assert "final" in proc.stdout and "success" in proc.stdout
+    # the confirmation set: its own arenas and its own file, test.jsonl untouched
+    proc = subprocess.run([sys.executable, "-m", "rl_sar.dqn.evaluate", str(run), "--episodes", "4", "--arenas", "2",
+                           "--set", "confirm"], capture_output=True, text=True, timeout=120, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr
+    confirm = evaluate.read_test_rows(run, "confirm")
+    assert sorted(r["checkpoint"] for r in confirm) == ["best", "final"]
+    assert evaluate.read_test_rows(run) == saved
+    traces = {"best": []}
+    evaluate.test_checkpoints({"best": run / "checkpoints" / "best.pt"}, 4, 2, traces=traces, held_out="confirm")
+    assert {t.arena_seed for t in traces["best"]} == {evaluate.CONFIRM_SEED_BASE, evaluate.CONFIRM_SEED_BASE + 1}
+    with pytest.raises(ValueError, match="unknown held-out set 'validation'"):
+        evaluate.read_test_rows(run, "validation")
     bad = subprocess.run([sys.executable, "-m", "rl_sar.dqn.evaluate", str(tmp_path / "nope")],
                          capture_output=True, text=True, timeout=60, cwd=REPO)
     assert bad.returncode == 2 and "not a run directory" in bad.stderr

@@ -6,11 +6,17 @@ validation score is a maximum over many noisy evaluations and reads high.
 The *test* set is never used to choose anything: every learning figure this
 project reports is measured on it.
 
-Arena seeds keep the three sets apart. Training arenas come from seeds below
+A fourth set, *confirm*, is for a choice that was made by reading the test
+set. Once candidates have been compared on the test set, the winner's test
+figures are no longer free of selection; the confirmation set (fresh arenas,
+flown by runs of fresh seeds) checks the choice once, and is then spent too.
+
+Arena seeds keep the sets apart. Training arenas come from seeds below
 ``TRAIN_SEED_LIMIT`` (an env draws them there; the trainer's reset seeds are
-folded below it). Validation arenas are ``VALIDATION_SEED_BASE + k`` and test
-arenas ``TEST_SEED_BASE + k``, both above it and ``SET_SPAN`` apart, so no
-arena is in two sets (a test checks this).
+folded below it). Validation arenas are ``VALIDATION_SEED_BASE + k``, test
+arenas ``TEST_SEED_BASE + k`` and confirmation arenas ``CONFIRM_SEED_BASE + k``,
+all above it and ``SET_SPAN`` apart, so no arena is in two sets (a test checks
+this).
 
 Episodes: each arena of a set holds ``episodes // arenas`` episodes (the
 first ``episodes % arenas`` arenas one more); an arena's first reset gets its
@@ -22,6 +28,7 @@ Command line (any checkpoint, or the snapshots a run saved at each validation)::
     python -m rl_sar.dqn.evaluate runs/<run>               # best.pt and final.pt -> runs/<run>/test.jsonl
     python -m rl_sar.dqn.evaluate runs/<run> --snapshots   # also every checkpoints/step_*.pt
     python -m rl_sar.dqn.evaluate --checkpoint rl_sar/checkpoints/sar_dqn.pt
+    python -m rl_sar.dqn.evaluate runs/<run> --snapshots --set confirm   # -> runs/<run>/confirm.jsonl
 """
 
 from __future__ import annotations
@@ -50,9 +57,11 @@ TRAIN_SEED_LIMIT = 2**30
 SET_SPAN = 2**20
 VALIDATION_SEED_BASE = 2**31 - SET_SPAN
 TEST_SEED_BASE = 2**31 - 2 * SET_SPAN
+CONFIRM_SEED_BASE = 2**31 - 3 * SET_SPAN
 TEST_EPISODES = 300
 TEST_ARENAS = 150
-TEST_FILE = "test.jsonl"
+HELD_OUT_SETS = {"test": TEST_SEED_BASE, "confirm": CONFIRM_SEED_BASE}
+"""The held-out sets by name: their first arena seed. A run's rows for set ``name`` go to ``name.jsonl``."""
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -180,9 +189,17 @@ def greedy_policy(q_state: dict) -> Policy:
     return NumpyGreedyPolicy(network_from_state(q_state))
 
 
+def held_out_base(held_out: str) -> int:
+    if held_out not in HELD_OUT_SETS:
+        raise ValueError(f"unknown held-out set {held_out!r}; known: {', '.join(HELD_OUT_SETS)}")
+    return HELD_OUT_SETS[held_out]
+
+
 def test_checkpoints(paths: dict[str, str | os.PathLike], episodes: int = TEST_EPISODES,
-                     arenas: int = TEST_ARENAS, traces: Optional[dict[str, list]] = None) -> list[dict]:
-    """Test-set rows for checkpoints that share an observation (one name per path)."""
+                     arenas: int = TEST_ARENAS, traces: Optional[dict[str, list]] = None,
+                     held_out: str = "test") -> list[dict]:
+    """Test-set rows (or ``held_out`` set rows) for checkpoints that share an observation (one name per path)."""
+    seed_base = held_out_base(held_out)
     cks = {name: load_checkpoint(p) for name, p in paths.items()}
     configs = {name: checkpoint_env_config(ck["env_config"]) for name, ck in cks.items()}
     env_cfg = next(iter(configs.values()))
@@ -191,7 +208,7 @@ def test_checkpoints(paths: dict[str, str | os.PathLike], episodes: int = TEST_E
             raise ValueError(f"checkpoint {paths[name]} was trained with another EnvConfig than "
                              f"{next(iter(paths.values()))}; test them in separate calls")
     policies = {name: greedy_policy(ck["q_net"]) for name, ck in cks.items()}
-    metrics = evaluate_policies(policies, env_cfg, episodes, arenas, TEST_SEED_BASE, traces=traces)
+    metrics = evaluate_policies(policies, env_cfg, episodes, arenas, seed_base, traces=traces)
     rows = []
     for name, m in metrics.items():
         rows.append({"checkpoint": name, "path": str(paths[name]), "step": int(cks[name]["step"]),
@@ -216,23 +233,29 @@ def run_checkpoints(run_dir: str | os.PathLike, snapshots: bool = False) -> dict
     return found
 
 
-def read_test_rows(run_dir: str | os.PathLike) -> list[dict]:
-    path = Path(run_dir) / TEST_FILE
+def held_out_file(held_out: str = "test") -> str:
+    held_out_base(held_out)
+    return f"{held_out}.jsonl"
+
+
+def read_test_rows(run_dir: str | os.PathLike, held_out: str = "test") -> list[dict]:
+    path = Path(run_dir) / held_out_file(held_out)
     if not path.is_file():
         return []
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
 
 
 def test_run(run_dir: str | os.PathLike, snapshots: bool = False, episodes: int = TEST_EPISODES,
-             arenas: int = TEST_ARENAS) -> list[dict]:
+             arenas: int = TEST_ARENAS, held_out: str = "test") -> list[dict]:
     """Test a run's checkpoints not yet in its ``test.jsonl`` (same set size) and append their rows.
 
+    ``held_out="confirm"``: the confirmation set instead, rows in ``confirm.jsonl``.
     ``best`` and ``final`` are tested again if the file changed since (a
     resumed run rewrites them); a snapshot is tested once.
     """
     run_dir = Path(run_dir)
     done = {}
-    for row in read_test_rows(run_dir):
+    for row in read_test_rows(run_dir, held_out):
         if row.get("episodes") == episodes and row.get("arenas") == arenas:
             done[row["checkpoint"]] = row
     todo = {}
@@ -242,11 +265,11 @@ def test_run(run_dir: str | os.PathLike, snapshots: bool = False, episodes: int 
             todo[name] = path
     if not todo:
         return []
-    rows = test_checkpoints({n: str(p) for n, p in todo.items()}, episodes, arenas)
+    rows = test_checkpoints({n: str(p) for n, p in todo.items()}, episodes, arenas, held_out=held_out)
     for row in rows:
         row["path"] = str(Path(row["path"]).relative_to(run_dir))
         row["mtime"] = todo[row["checkpoint"]].stat().st_mtime
-    with open(run_dir / TEST_FILE, "a") as fh:
+    with open(run_dir / held_out_file(held_out), "a") as fh:
         for row in sorted(rows, key=lambda r: (r["step"], r["checkpoint"])):
             fh.write(json.dumps(row) + "\n")
     return rows
@@ -280,6 +303,9 @@ def main(argv: Optional[list[str]] = None) -> int:
                         help="a checkpoint file to test (repeatable); rows are printed, not written")
     parser.add_argument("--episodes", type=int, default=TEST_EPISODES, help="test episodes")
     parser.add_argument("--arenas", type=int, default=TEST_ARENAS, help="test arenas the episodes are spread over")
+    parser.add_argument("--set", dest="held_out", choices=sorted(HELD_OUT_SETS), default="test",
+                        help="the held-out set: test (every reported figure), or confirm (fresh arenas, to check "
+                             "once a choice made by reading the test set; rows go to RUN_DIR/confirm.jsonl)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     if not args.run_dirs and not args.checkpoint:
@@ -289,13 +315,13 @@ def main(argv: Optional[list[str]] = None) -> int:
         for run_dir in args.run_dirs:
             if not (Path(run_dir) / "checkpoints").is_dir():
                 raise FileNotFoundError(f"{run_dir} is not a run directory (no checkpoints/ in it)")
-            test_run(run_dir, args.snapshots, args.episodes, args.arenas)
+            test_run(run_dir, args.snapshots, args.episodes, args.arenas, args.held_out)
             print(run_dir)
-            for row in sorted(latest_rows(read_test_rows(run_dir)).values(), key=lambda r: r["step"]):
+            for row in sorted(latest_rows(read_test_rows(run_dir, args.held_out)).values(), key=lambda r: r["step"]):
                 if row["episodes"] == args.episodes and row["arenas"] == args.arenas:
                     print("  " + format_row(row))
         for path in args.checkpoint:
-            for row in test_checkpoints({Path(path).stem: path}, args.episodes, args.arenas):
+            for row in test_checkpoints({Path(path).stem: path}, args.episodes, args.arenas, held_out=args.held_out):
                 print(format_row(row))
     except (ValueError, FileNotFoundError) as exc:
         print(f"python -m rl_sar.dqn.evaluate: error: {exc}", file=sys.stderr)

@@ -3,9 +3,10 @@
 Why not ``SyncVectorEnv``. Around every sub-env's step it iterates the action space, merges every
 info key into arrays, and concatenates the observations through the space's generic code: about
 25 us per sub-env step, a sixth of this env's step (``bench/env_throughput.py``). Here a vector
-step is a loop of ``SAREnv.step`` calls writing into one preallocated observation array; the infos
-are cut down to ``info_keys`` at the source (``SAREnv.full_info``), so the env does not build the
-state's copies that would be thrown away.
+step is a loop of ``SAREnv.step_into`` calls, each writing its observation into a row of one
+preallocated array; when only the end reason is kept (the trainer's ``info_keys``) no info dict is
+built at all, and otherwise the infos are cut down to ``info_keys`` at the source
+(``SAREnv.full_info``), so the env does not build the state's copies that would be thrown away.
 
 Why not N arenas in one PyBullet client, one ``rayTestBatch`` for all 36 x N rays and one collision
 pass: measured on a 2-core CPU it does not pay here. A ray costs the same alone or batched (about
@@ -30,7 +31,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from rl_sar.config import EnvConfig
-from rl_sar.env.vector import make_kept_env, vector_seeds
+from rl_sar.env.vector import make_kept_env, step_into, vector_seeds
 
 
 class LeanVectorEnv(VectorEnv):
@@ -74,12 +75,12 @@ class LeanVectorEnv(VectorEnv):
         terminated = np.zeros(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)
         infos: dict[str, Any] = {}
+        obs = self._obs
         for i, (env, action) in enumerate(zip(self.envs, actions.tolist())):
-            obs, rewards[i], terminated[i], truncated[i], info = env.step(action)
+            rewards[i], terminated[i], truncated[i], info = step_into(env, action, obs[i])
             if terminated[i] or truncated[i]:
-                infos = self._add_info(infos, {"final_obs": obs, "final_info": info}, i)
-                obs, info = env.reset()
-            self._obs[i] = obs
+                infos = self._add_info(infos, {"final_obs": obs[i].copy(), "final_info": info}, i)
+                obs[i], info = env.reset()
             if info:
                 infos = self._add_info(infos, info, i)
         return self._obs.copy(), rewards, terminated, truncated, infos

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import logging
 import math
-from typing import Any, Optional
+from typing import Any, Optional, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -154,10 +154,13 @@ class SAREnv(gym.Env):
         self.arena_seed: int | None = None
         self.episodes_in_arena = 0
         self.victims: list[tuple[float, float]] = []
-        self._pos = np.zeros(3)
+        # The drone's state in plain floats: a step does arithmetic on a few numbers, and numpy's
+        # per-operation overhead on 3-vectors costs more than the arithmetic (bench/env_throughput.py).
+        self._xyz = [0.0, 0.0, 0.0]
         self._yaw = 0.0
-        self._heading_vec = np.array([1.0, 0.0])
+        self._heading = (1.0, 0.0)  # where the camera looks: a moving average of the direction of travel
         self._goal = np.zeros(3)
+        self._goal_xyz = (0.0, 0.0, 0.0)
         self._prev_dist = 0.0
         self._lidar = np.full(cfg.n_rays, cfg.lidar_range_m)
         self._steps = 0
@@ -168,7 +171,8 @@ class SAREnv(gym.Env):
         self._dt = cfg.dt
         self._n_actions = n_actions
         self._displacement = self._vel * self._dt  # world-frame move of each action over one step (xyz7, xy5)
-        self._heading_step = 0.4 * self._vel[:, :2] / cfg.speed_mps
+        self._moves = [tuple(m) for m in self._displacement.tolist()]
+        self._heading_steps = [tuple(h) for h in (0.4 * self._vel[:, :2] / cfg.speed_mps).tolist()]
         self._segment_reach = cfg.goal_radius_m + float(np.abs(self._vel).sum(axis=1).max()) * self._dt + 1e-9
         self._prev_action = -1  # none yet: the one-hot part of the observation is all zeros
         self._limit_r = cfg.half_size_m - cfg.drone_radius_m
@@ -246,20 +250,43 @@ class SAREnv(gym.Env):
         if start is None or goal is None:
             start, goal = self._draw_start_goal(start, goal, margin)
 
-        self._pos = start.copy()
+        self._xyz = start.tolist()
         self._yaw = float(options.get("start_yaw", 0.0))
-        self._heading_vec = np.array([math.cos(self._yaw), math.sin(self._yaw)])
+        self._heading = (math.cos(self._yaw), math.sin(self._yaw))
         self._goal = goal.copy()
+        self._goal_xyz = tuple(goal.tolist())
         self._prev_dist = _norm(self._goal_delta())
         self._steps = 0
         self._prev_action = -1
         self._done = False
         self._limit = cfg.max_episode_steps or _registered_limit(self.spec)
-        self.sim.move_drone(self._pos, self._yaw)
-        self._lidar = self.lidar.scan(self._pos, self._yaw)
+        self.sim.move_drone(self._xyz, self._yaw)
+        self._lidar = self.lidar.scan(self.sim.drone)
         return self._observation(), self._info()
 
     def step(self, action):
+        reward, terminated, truncated, reason, terms, success, delta, dist = self._transition(action)
+        info = self._info(delta, dist) if self.full_info else {}
+        info["reward_terms"] = terms
+        info["goal_reached"] = success
+        if reason is not None:
+            info["termination_reason"] = reason
+        if self.render_mode == "human":
+            self._follow_camera()
+        return self._observation(delta, dist), reward, terminated, truncated, info
+
+    def step_into(self, action, obs_out: np.ndarray) -> tuple[float, bool, bool, Optional[str]]:
+        """:meth:`step` for a vector env that keeps no info but the episode's end reason.
+
+        The observation is written into ``obs_out`` (a row of the vector env's array) and no info dict is
+        built. Returns ``(reward, terminated, truncated, termination_reason)``, the reason None mid-episode.
+        """
+        reward, terminated, truncated, reason, _, _, delta, dist = self._transition(action)
+        self._observation(delta, dist, obs_out)
+        return reward, terminated, truncated, reason
+
+    def _transition(self, action):
+        """The step itself: move, sense, reward. Shared by :meth:`step` and :meth:`step_into`."""
         if self._done:
             raise RuntimeError("step() called on a finished episode; call reset() first")
         # Plain ints skip Discrete.contains, whose dtype checks are slow for a per-step check.
@@ -270,35 +297,36 @@ class SAREnv(gym.Env):
         a = int(action)
         self._prev_action = a
         if cfg.action_set != "body9":
-            move = self._displacement[a]  # the constant velocity held for action_repeat physics steps, times dt
-            heading_step = self._heading_step[a]
+            dx, dy, dz = self._moves[a]  # the constant velocity held for action_repeat physics steps, times dt
+            hx, hy = self._heading_steps[a]
         else:
             vel = _turn(self._vel[a], self._yaw)
-            move, heading_step = vel * self._dt, 0.4 * vel[:2] / cfg.speed_mps
+            dx, dy, dz = (vel * self._dt).tolist()
+            hx, hy = (0.4 * vel[:2] / cfg.speed_mps).tolist()
             self._yaw = _wrap(self._yaw + BODY9_YAW[a] * math.radians(cfg.yaw_rate_dps) * self._dt)
-        old = self._pos
-        new = old + move
-        if move[2]:
-            new[2] = min(max(new[2], cfg.altitude_band_m[0]), cfg.altitude_band_m[1])
-        self._pos = new
-        if move[0] or move[1]:
+        old = self._xyz
+        x, y, z = old[0] + dx, old[1] + dy, old[2] + dz
+        if dz:
+            z = min(max(z, cfg.altitude_band_m[0]), cfg.altitude_band_m[1])
+        self._xyz = new = [x, y, z]
+        if dx or dy:
             # The camera looks where the drone has been going (a moving average of its heading).
-            self._heading_vec = 0.6 * self._heading_vec + heading_step
+            self._heading = (0.6 * self._heading[0] + hx, 0.6 * self._heading[1] + hy)
         self.sim.move_drone(new, self._yaw)
         self._steps += 1
 
-        out_of_bounds = max(abs(new[0]), abs(new[1])) >= self._limit_r
+        out_of_bounds = max(abs(x), abs(y)) >= self._limit_r
         collision = (not out_of_bounds) and self.sim.drone_touches()
-        self._lidar = self.lidar.scan(new, self._yaw)
+        self._lidar = self.lidar.scan(self.sim.drone)
         delta = self._goal_delta()
         dist = _norm(delta)
         flat = 2 if cfg.planar_goal_distance else 3
         # The segment test only where it can succeed: the segment's points lie within one step of new,
         # so beyond goal_radius + a step from the goal none of them is within goal_radius of it.
         success = (not collision and not out_of_bounds and dist < self._segment_reach
-                   and _segment_distance(old[:flat], new[:flat], self._goal[:flat]) < cfg.goal_radius_m)
+                   and _segment_distance(old[:flat], new[:flat], self._goal_xyz[:flat]) < cfg.goal_radius_m)
 
-        nearest = float(self._lidar.min())
+        nearest = float(np.minimum.reduce(self._lidar))
         closeness = (cfg.proximity_threshold_m - nearest) / (cfg.proximity_threshold_m - cfg.drone_radius_m)
         terms = {
             "progress": cfg.progress_weight * (self._prev_dist - dist),
@@ -312,16 +340,12 @@ class SAREnv(gym.Env):
 
         terminated = (success and cfg.terminate_on_goal) or collision or out_of_bounds
         truncated = (not terminated) and self._limit is not None and self._steps >= self._limit
-        info = self._info(delta, dist) if self.full_info else {}
-        info["reward_terms"] = terms
-        info["goal_reached"] = success
+        reason = None
         if terminated or truncated:
             self._done = True
-            info["termination_reason"] = ("success" if success and cfg.terminate_on_goal else "collision" if collision
-                                          else "out_of_bounds" if out_of_bounds else "timeout")
-        if self.render_mode == "human":
-            self._follow_camera()
-        return self._observation(delta, dist), float(reward), terminated, truncated, info
+            reason = ("success" if success and cfg.terminate_on_goal else "collision" if collision
+                      else "out_of_bounds" if out_of_bounds else "timeout")
+        return float(reward), terminated, truncated, reason, terms, success, delta, dist
 
     def render(self):
         if self.render_mode == "rgb_array":
@@ -342,6 +366,7 @@ class SAREnv(gym.Env):
         change is not rewarded or punished as if the drone had moved.
         """
         self._goal = self._check_point(goal, "goal")
+        self._goal_xyz = tuple(self._goal.tolist())
         self._prev_dist = _norm(self._goal_delta())
         return self._observation()
 
@@ -352,18 +377,18 @@ class SAREnv(gym.Env):
         """
         if self.camera is None:
             raise RuntimeError("this env was made with camera=False (LiDAR only): it cannot render a camera frame")
-        return self.camera.render(self._pos, self.camera_yaw if yaw is None else float(yaw))
+        return self.camera.render(np.array(self._xyz), self.camera_yaw if yaw is None else float(yaw))
 
     @property
     def camera_yaw(self) -> float:
         """Where the camera looks, rad: the body's yaw (body9) or the recent direction of travel (xyz7)."""
         if self.config.action_set == "body9":
             return self._yaw
-        return math.atan2(self._heading_vec[1], self._heading_vec[0])
+        return math.atan2(self._heading[1], self._heading[0])
 
     @property
     def position(self) -> np.ndarray:
-        return self._pos.copy()
+        return np.array(self._xyz)
 
     @property
     def goal(self) -> np.ndarray:
@@ -390,22 +415,28 @@ class SAREnv(gym.Env):
 
     # --- helpers ---------------------------------------------------------------------------------
 
-    def _goal_delta(self) -> np.ndarray:
+    def _goal_delta(self) -> tuple[float, float, float]:
         """w_t - p_t, with the vertical part dropped when d_t is planar."""
-        delta = self._goal - self._pos
-        if self.config.planar_goal_distance:
-            delta[2] = 0.0
-        return delta
+        (x, y, z), (gx, gy, gz) = self._xyz, self._goal_xyz
+        return gx - x, gy - y, 0.0 if self.config.planar_goal_distance else gz - z
 
-    def _observation(self, delta: np.ndarray | None = None, dist: float | None = None) -> np.ndarray:
-        """The observation; ``delta`` (w_t - p_t) and its norm ``dist`` when the caller has them."""
+    def _observation(self, delta: tuple[float, float, float] | None = None, dist: float | None = None,
+                     out: np.ndarray | None = None) -> np.ndarray:
+        """The observation; ``delta`` (w_t - p_t) and its norm ``dist`` when the caller has them.
+
+        ``out``: a float32 array of the observation's size to write it into (else a new one).
+        """
         cfg = self.config
         if delta is None:
             delta = self._goal_delta()
             dist = _norm(delta)
         bearing = _wrap(math.atan2(delta[1], delta[0]) - self._yaw)
         n = cfg.n_rays
-        obs = np.zeros(n + 1 + self._n_bearing + self._n_prev, dtype=np.float32)
+        if out is None:
+            obs = np.zeros(n + 1 + self._n_bearing + self._n_prev, dtype=np.float32)
+        else:
+            obs = out
+            obs[n + 1 + self._n_bearing:] = 0.0  # the previous action's one-hot part; the rest is all written
         obs[:n] = self._lidar / cfg.lidar_range_m
         obs[n] = min(dist / cfg.distance_scale_m, 1.0)
         if self._n_bearing == 1:
@@ -416,15 +447,15 @@ class SAREnv(gym.Env):
             obs[n + 1 + self._n_bearing + self._prev_action] = 1.0
         return obs
 
-    def _info(self, delta: np.ndarray | None = None, dist: float | None = None) -> dict[str, Any]:
+    def _info(self, delta: tuple[float, float, float] | None = None, dist: float | None = None) -> dict[str, Any]:
         """The info dict; ``delta`` (w_t - p_t) and its norm ``dist`` when the caller has them."""
         if delta is None:
             delta = self._goal_delta()
             dist = _norm(delta)
         return {
-            "position": self._pos.copy(),
+            "position": np.array(self._xyz),
             "orientation": np.array([0.0, 0.0, math.sin(self._yaw / 2), math.cos(self._yaw / 2)]),
-            "direction_vector": delta / dist if dist > 0 else np.zeros(3),
+            "direction_vector": np.array(delta) / dist if dist > 0 else np.zeros(3),
             "lidar": self._lidar.copy(),
             "goal": self._goal.copy(),
             "distance": dist,
@@ -472,7 +503,7 @@ class SAREnv(gym.Env):
 
     def _follow_camera(self) -> None:
         import pybullet as p
-        p.resetDebugVisualizerCamera(6.0, math.degrees(self.camera_yaw) - 90, -35, self._pos.tolist(),
+        p.resetDebugVisualizerCamera(6.0, math.degrees(self.camera_yaw) - 90, -35, list(self._xyz),
                                      physicsClientId=self.sim.client)
 
 
@@ -496,9 +527,10 @@ def _registered_limit(spec) -> int | None:
 _INT_TYPES = (int, np.int64)
 
 
-def _norm(v: np.ndarray) -> float:
-    """np.linalg.norm of a 1-D vector, computed the same way (sqrt of v.dot(v)) without its overhead."""
-    return math.sqrt(v.dot(v))
+def _norm(v: Sequence[float]) -> float:
+    """The length of a 3-vector of floats: the same number as numpy's sqrt(v.dot(v)), without its overhead."""
+    x, y, z = v
+    return math.sqrt(x * x + y * y + z * z)
 
 
 def _turn(v: np.ndarray, yaw: float) -> np.ndarray:
@@ -512,12 +544,8 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
-def _segment_distance(a: np.ndarray, b: np.ndarray, point: np.ndarray) -> float:
-    """Distance from ``point`` to the segment a-b: success is tested on the whole flown step.
-
-    In plain floats (2 or 3 coordinates): several times faster than numpy on vectors this short.
-    """
-    a, b, point = a.tolist(), b.tolist(), point.tolist()
+def _segment_distance(a: Sequence[float], b: Sequence[float], point: Sequence[float]) -> float:
+    """Distance from ``point`` to the segment a-b (2 or 3 coordinates): success is tested on the whole flown step."""
     ab = [bi - ai for ai, bi in zip(a, b)]
     denom = sum(u * u for u in ab)
     t = 0.0 if denom == 0 else min(max(sum((pi - ai) * u for pi, ai, u in zip(point, a, ab)) / denom, 0.0), 1.0)

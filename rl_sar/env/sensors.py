@@ -25,7 +25,15 @@ _HIT_FRACTION = operator.itemgetter(2)  # rayTestBatch's hit: (body, link, fract
 
 
 class Lidar:
-    """A planar ring of rays around the drone."""
+    """A planar ring of rays around the drone, fixed to its body.
+
+    The rays are given to ``rayTestBatch`` in the drone's body frame (its
+    ``parentObjectUniqueId``): Bullet places them with the pose the drone was
+    just moved to, so a scan builds no ray coordinates in Python. With the
+    drone at yaw 0 (the xy5 and xyz7 action sets) Bullet's placement is
+    the same sum, bit for bit, as adding the offsets to the position in numpy;
+    a turned drone (body9) gets its rays turned by its quaternion.
+    """
 
     def __init__(self, client: int, n_rays: int, max_range: float, start_offset: float) -> None:
         if n_rays <= 0:
@@ -38,21 +46,15 @@ class Lidar:
         self.start_offset = start_offset
         self.angles = np.arange(n_rays) * (2 * math.pi / n_rays)
         """Ray bearings in the body frame, rad; ray 0 points along the body's +x axis."""
-        self._yaw: float | None = None
-        self._start_offsets = self._end_offsets = np.zeros((n_rays, 3))
+        dirs = np.stack([np.cos(self.angles), np.sin(self.angles), np.zeros(n_rays)], axis=1)
+        self._starts = (dirs * start_offset).tolist()  # body frame, prepared once
+        self._ends = (dirs * max_range).tolist()
 
-    def scan(self, position: np.ndarray, yaw: float = 0.0) -> np.ndarray:
-        """Distances (n_rays,) from the drone's centre to the first hit, capped at ``max_range``, m."""
-        if yaw != self._yaw:
-            # Ray offsets are kept until the yaw changes (never, with xyz7): the trigonometry and
-            # np.stack cost more than the rest of a scan's Python (bench/env_throughput.py).
-            a = self.angles + yaw
-            dirs = np.stack([np.cos(a), np.sin(a), np.zeros_like(a)], axis=1)
-            self._start_offsets, self._end_offsets = dirs * self.start_offset, dirs * self.max_range
-            self._yaw = yaw
-        starts = position + self._start_offsets
-        ends = position + self._end_offsets
-        hits = p.rayTestBatch(starts.tolist(), ends.tolist(), physicsClientId=self.client)
+    def scan(self, body: int) -> np.ndarray:
+        """Distances (n_rays,) from the centre of ``body`` (the drone, already moved) to the first hit, capped
+        at ``max_range``, m."""
+        hits = p.rayTestBatch(self._starts, self._ends, parentObjectUniqueId=body, parentLinkIndex=-1,
+                              physicsClientId=self.client)
         fraction = np.fromiter(map(_HIT_FRACTION, hits), dtype=np.float64, count=self.n_rays)
         return self.start_offset + fraction * (self.max_range - self.start_offset)
 

@@ -71,6 +71,9 @@ class KeepInfo(gym.Wrapper):
         self.keys = tuple(keys)
         if set(self.keys) <= LEAN_INFO_KEYS and isinstance(env.unwrapped, SAREnv):
             env.unwrapped.full_info = False  # nothing else is passed on, so the env need not build it
+        # Only the end reason wanted, straight from an SAREnv: step_into needs no info dict at all.
+        self._reason_only = set(self.keys) <= {"termination_reason"} and isinstance(env, SAREnv)
+        self._keep_reason = "termination_reason" in self.keys
 
     def _filter(self, info: dict) -> dict:
         return {k: info[k] for k in self.keys if k in info}
@@ -82,6 +85,29 @@ class KeepInfo(gym.Wrapper):
     def step(self, action):
         obs, reward, terminated, truncated, info = self.env.step(action)
         return obs, reward, terminated, truncated, self._filter(info)
+
+    def step_into(self, action, obs_out: np.ndarray) -> tuple[float, bool, bool, dict]:
+        """:meth:`step` with the observation written into ``obs_out``: ``(reward, terminated, truncated, info)``."""
+        if self._reason_only:
+            reward, terminated, truncated, reason = self.env.step_into(action, obs_out)
+            return reward, terminated, truncated, ({"termination_reason": reason}
+                                                   if reason is not None and self._keep_reason else {})
+        obs, reward, terminated, truncated, info = self.step(action)
+        obs_out[...] = obs
+        return reward, terminated, truncated, info
+
+
+def step_into(env: gym.Env, action: int, obs_out: np.ndarray) -> tuple[float, bool, bool, dict]:
+    """One sub-env step of a vector env, its observation written into ``obs_out``.
+
+    Returns ``(reward, terminated, truncated, info)``. A :class:`KeepInfo` env that keeps only the end
+    reason steps without building an observation array or an info dict (``SAREnv.step_into``).
+    """
+    if isinstance(env, KeepInfo):
+        return env.step_into(action, obs_out)
+    obs, reward, terminated, truncated, info = env.step(action)
+    obs_out[...] = obs
+    return reward, terminated, truncated, info
 
 
 def make_kept_env(config: EnvConfig | None, max_episode_steps: int | None,

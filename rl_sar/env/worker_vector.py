@@ -30,12 +30,11 @@ from gymnasium.vector.utils import batch_space
 
 from rl_sar.config import EnvConfig
 from rl_sar.env.sar_env import observation_size
+from rl_sar.env.vector import make_kept_env, step_into, vector_seeds
 
 
 def _make_envs(config: Optional[EnvConfig], max_episode_steps: Optional[int], info_keys, count: int,
                camera: bool):
-    from rl_sar.env.vector import make_kept_env
-
     return [make_kept_env(config, max_episode_steps, info_keys, camera) for _ in range(count)]
 
 
@@ -70,13 +69,12 @@ def _worker(conn, lo: int, count: int, config, max_episode_steps, info_keys, cam
                 infos = []
                 for j, env in enumerate(envs):
                     i = lo + j
-                    o, r, te, tr, info = env.step(int(actions[i]))
+                    r, te, tr, info = step_into(env, int(actions[i]), obs[i])
                     rewards[i], terminated[i], truncated[i] = r, te, tr
                     reset_info = None
                     if te or tr:
-                        final_obs[i] = o
-                        o, reset_info = env.reset()
-                    obs[i] = o
+                        final_obs[i] = obs[i]
+                        obs[i], reset_info = env.reset()
                     infos.append((info, reset_info))
                 conn.send(("ok", infos))
             elif cmd == "reset":
@@ -161,7 +159,6 @@ class WorkerVectorEnv(VectorEnv):
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         if self._waiting:
             self.step_wait()
-        from rl_sar.env.vector import vector_seeds
 
         seeds = vector_seeds(seed, self.num_envs)
         for conn in self._conns:
