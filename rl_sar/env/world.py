@@ -129,21 +129,32 @@ class World:
         pts = np.asarray(xy, dtype=np.float64)
         flat = pts.reshape(-1, 2)
         best = self.half_size - np.abs(flat).max(axis=1)
+        px, py = flat[:, 0:1], flat[:, 1:2]  # (k, 1): against every footprint at once
+        g = self._geometry()
         if len(self.circles):
-            d = flat[:, None, :] - self.circles[None, :, :2]
-            dist = np.sqrt((d ** 2).sum(-1)) - self.circles[None, :, 2]
-            best = np.minimum(best, dist.min(axis=1))
+            dx, dy = px - g["cx"], py - g["cy"]
+            best = np.minimum(best, (np.sqrt(dx * dx + dy * dy) - g["r"]).min(axis=1))
         if len(self.rects):
-            r = self.rects
-            d = flat[:, None, :] - r[None, :, :2]
-            c, s = np.cos(r[:, 4]), np.sin(r[:, 4])
+            dx, dy = px - g["rx"], py - g["ry"]
+            c, s = g["cos"], g["sin"]
             # Into each rectangle's own frame, then the signed distance of an axis-aligned box.
-            lx = np.abs(d[..., 0] * c + d[..., 1] * s) - r[:, 2]
-            ly = np.abs(-d[..., 0] * s + d[..., 1] * c) - r[:, 3]
+            lx = np.abs(dx * c + dy * s) - g["hx"]
+            ly = np.abs(-dx * s + dy * c) - g["hy"]
             outside = np.sqrt(np.maximum(lx, 0) ** 2 + np.maximum(ly, 0) ** 2)
             inside = np.minimum(np.maximum(lx, ly), 0)
             best = np.minimum(best, (outside + inside).min(axis=1))
         return best.reshape(pts.shape[:-1])
+
+    def _geometry(self) -> dict[str, np.ndarray]:
+        """The footprints' columns as contiguous arrays, with the rectangles' cos and sin (made once)."""
+        g = self.__dict__.get("_columns")
+        if g is None:
+            c, r = self.circles, self.rects
+            g = {"cx": c[:, 0].copy(), "cy": c[:, 1].copy(), "r": c[:, 2].copy(),
+                 "rx": r[:, 0].copy(), "ry": r[:, 1].copy(), "hx": r[:, 2].copy(), "hy": r[:, 3].copy(),
+                 "cos": np.cos(r[:, 4]), "sin": np.sin(r[:, 4])}
+            object.__setattr__(self, "_columns", g)  # a cache on a frozen dataclass, not a field
+        return g
 
     def is_free(self, xy, margin: float) -> np.ndarray:
         """True where a disk of radius ``margin`` around the point touches nothing."""
