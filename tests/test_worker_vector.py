@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -78,6 +80,20 @@ def test_a_failing_worker_raises_with_its_traceback_and_close_leaves_no_process(
         work.step(np.array([0, 99]))  # an invalid action: the env raises inside the worker
     work.close()
     assert all(not p.is_alive() for p in work._procs)
+
+
+def test_a_script_that_never_closes_the_worker_env_still_exits():
+    """The workers ignore SIGTERM, so multiprocessing's exit-time terminate-and-join would wait forever."""
+    script = ("import numpy as np\n"
+              "from rl_sar.config import EnvConfig\n"
+              "from rl_sar.env.worker_vector import WorkerVectorEnv\n"
+              "vec = WorkerVectorEnv(2, EnvConfig(obstacle_density=0.05, arena_size_m=20.0), max_episode_steps=25)\n"
+              "vec.reset(seed=0)\n"
+              "vec.step(np.array([1, 2]))\n"
+              "print('stepped', flush=True)\n")
+    proc = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert "stepped" in proc.stdout
 
 
 def _tiny(tmp_path, mode: str) -> Trainer:

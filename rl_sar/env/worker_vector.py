@@ -22,6 +22,7 @@ import multiprocessing as mp
 import os
 import signal
 import traceback
+import weakref
 from typing import Any, Optional, Sequence
 
 import numpy as np
@@ -36,6 +37,22 @@ from rl_sar.env.vector import make_kept_env, step_into, vector_seeds
 def _make_envs(config: Optional[EnvConfig], max_episode_steps: Optional[int], info_keys, count: int,
                camera: bool):
     return [make_kept_env(config, max_episode_steps, info_keys, camera) for _ in range(count)]
+
+
+def _shutdown_workers(conns: list, procs: list) -> None:
+    """Ask each worker to close its envs and exit; kill one that has not exited within 5 s."""
+    for conn in conns:
+        try:
+            conn.send(("close", None))
+        except (BrokenPipeError, OSError):
+            pass
+    for proc in procs:
+        proc.join(timeout=5)
+        if proc.is_alive():
+            proc.kill()  # SIGKILL: a worker ignores SIGTERM
+            proc.join(timeout=1)
+    for conn in conns:
+        conn.close()
 
 
 def _worker(conn, lo: int, count: int, config, max_episode_steps, info_keys, camera: bool, shared: dict,
@@ -135,6 +152,10 @@ class WorkerVectorEnv(VectorEnv):
         self._actions, self._rewards = view["actions"], view["rewards"]
         self._terminated, self._truncated = view["terminated"], view["truncated"]
         self._conns, self._procs = [], []
+        # Closes the workers when this object is collected or the interpreter exits unclosed. Without it a
+        # script that never calls close() would hang at exit: multiprocessing joins its daemon children
+        # after a SIGTERM, which the workers ignore (the main process handles stops for all).
+        self._shutdown = weakref.finalize(self, _shutdown_workers, self._conns, self._procs)
         try:
             for lo, count in self._slices:
                 parent, child = ctx.Pipe()
@@ -196,18 +217,7 @@ class WorkerVectorEnv(VectorEnv):
         return self.step_wait()
 
     def close_extras(self, **kwargs) -> None:
-        for conn in self._conns:
-            try:
-                conn.send(("close", None))
-            except (BrokenPipeError, OSError):
-                pass
-        for proc in self._procs:
-            proc.join(timeout=5)
-            if proc.is_alive():
-                proc.terminate()
-                proc.join(timeout=1)
-        for conn in self._conns:
-            conn.close()
+        self._shutdown()
 
     def close(self, **kwargs) -> None:
         if getattr(self, "closed", False):
