@@ -452,10 +452,11 @@ class SAREnv(gym.Env):
         if delta is None:
             delta = self._goal_delta()
             dist = _norm(delta)
+        dx, dy, dz = delta
         return {
             "position": np.array(self._xyz),
             "orientation": np.array([0.0, 0.0, math.sin(self._yaw / 2), math.cos(self._yaw / 2)]),
-            "direction_vector": np.array(delta) / dist if dist > 0 else np.zeros(3),
+            "direction_vector": np.array((dx / dist, dy / dist, dz / dist)) if dist > 0 else np.zeros(3),
             "lidar": self._lidar.copy(),
             "goal": self._goal.copy(),
             "distance": dist,
