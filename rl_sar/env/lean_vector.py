@@ -24,6 +24,7 @@ last one in ``info["final_obs"]`` and its info in ``info["final_info"]``; sub-en
 
 from __future__ import annotations
 
+import functools
 from typing import Any, Optional, Sequence
 
 import numpy as np
@@ -31,7 +32,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from rl_sar.config import EnvConfig
-from rl_sar.env.vector import make_kept_env, step_into, vector_seeds
+from rl_sar.env.vector import KeepInfo, make_kept_env, step_into, vector_seeds
 
 
 class LeanVectorEnv(VectorEnv):
@@ -58,6 +59,10 @@ class LeanVectorEnv(VectorEnv):
         self.observation_space = batch_space(first.observation_space, n)
         self.action_space = batch_space(first.action_space, n)
         self._obs = np.zeros((n,) + first.observation_space.shape, dtype=first.observation_space.dtype)
+        self._rows = list(self._obs)  # one view per sub-env, made once
+        # Each sub-env's (reward, terminated, truncated, info) step into its row, bound once.
+        self._steps = [env.step_into if isinstance(env, KeepInfo) else functools.partial(step_into, env)
+                       for env in self.envs]
         self._closed = False
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: Optional[dict[str, Any]] = None):
@@ -75,12 +80,13 @@ class LeanVectorEnv(VectorEnv):
         terminated = np.zeros(self.num_envs, dtype=bool)
         truncated = np.zeros(self.num_envs, dtype=bool)
         infos: dict[str, Any] = {}
-        obs = self._obs
-        for i, (env, action) in enumerate(zip(self.envs, actions.tolist())):
-            rewards[i], terminated[i], truncated[i], info = step_into(env, action, obs[i])
-            if terminated[i] or truncated[i]:
-                infos = self._add_info(infos, {"final_obs": obs[i].copy(), "final_info": info}, i)
-                obs[i], info = env.reset()
+        rows = self._rows
+        for i, action in enumerate(actions.tolist()):
+            reward, te, tr, info = self._steps[i](action, rows[i])
+            rewards[i], terminated[i], truncated[i] = reward, te, tr
+            if te or tr:
+                infos = self._add_info(infos, {"final_obs": rows[i].copy(), "final_info": info}, i)
+                rows[i][:], info = self.envs[i].reset()
             if info:
                 infos = self._add_info(infos, info, i)
         return self._obs.copy(), rewards, terminated, truncated, infos
