@@ -484,6 +484,28 @@ def test_arena_schedule(monkeypatch):
         env.close()
 
 
+def test_clearance_by_hand_around_a_post_and_a_turned_box():
+    """World.clearance: distance to the nearest footprint (negative inside), circles and rotated boxes."""
+    yaw = math.pi / 6
+    box = Obstacle("crate", "box", (5.0, 0.0, 1.5), half_extents=(1.0, 0.5, 1.5), yaw=yaw)
+    world = scene(POST, box)  # the post: r 0.2 at (1.5, 0)
+
+    def on_box(u, v):  # a point given in the box's own frame (u along its 1 m half-extent)
+        return [5.0 + u * math.cos(yaw) - v * math.sin(yaw), u * math.sin(yaw) + v * math.cos(yaw)]
+
+    pts = np.array([[0.0, 0.0],        # 1.5 - 0.2 from the post
+                    [1.5, 0.1],        # inside the post, 0.1 from its edge
+                    on_box(0.0, 2.0),  # 1.5 beyond the box's long face
+                    on_box(2.0, 1.5),  # off its corner (1, 0.5): sqrt(1 + 1)
+                    on_box(1.6, 0.0),  # 0.6 beyond its short face
+                    on_box(0.3, 0.4)])  # inside, 0.1 from the long face
+    expected = [1.3, -0.1, 1.5, math.sqrt(2.0), 0.6, -0.1]
+    np.testing.assert_allclose(world.clearance(pts), expected, atol=1e-12)
+    np.testing.assert_allclose(world.clearance(pts.reshape(2, 3, 2)), np.reshape(expected, (2, 3)), atol=1e-12)
+    assert world.clearance(np.array([EMPTY.half_size_m - 0.25, -40.0]))[()] == pytest.approx(0.25)  # the wall
+    assert world.is_free(pts, 1.4).tolist() == [False, False, True, True, False, False]
+
+
 def test_starts_and_goals_are_free_and_three_to_ten_metres_apart(dense_env):
     env, cfg = dense_env, dense_env.config
     for seed in (0, 1):

@@ -24,7 +24,6 @@ last one in ``info["final_obs"]`` and its info in ``info["final_info"]``; sub-en
 
 from __future__ import annotations
 
-import functools
 from typing import Any, Optional, Sequence
 
 import numpy as np
@@ -32,7 +31,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from rl_sar.config import EnvConfig
-from rl_sar.env.vector import KeepInfo, make_kept_env, step_into, vector_seeds
+from rl_sar.env.vector import make_kept_env, sub_env_step, vector_seeds
 
 
 class LeanVectorEnv(VectorEnv):
@@ -60,9 +59,7 @@ class LeanVectorEnv(VectorEnv):
         self.action_space = batch_space(first.action_space, n)
         self._obs = np.zeros((n,) + first.observation_space.shape, dtype=first.observation_space.dtype)
         self._rows = list(self._obs)  # one view per sub-env, made once
-        # Each sub-env's (reward, terminated, truncated, info) step into its row, bound once.
-        self._steps = [env.step_into if isinstance(env, KeepInfo) else functools.partial(step_into, env)
-                       for env in self.envs]
+        self._steps = [sub_env_step(env) for env in self.envs]  # bound once
         self._closed = False
 
     def reset(self, *, seed: int | list[int | None] | None = None, options: Optional[dict[str, Any]] = None):

@@ -16,7 +16,7 @@ through pipes) costs more than this env's step (``bench/env_throughput.py``).
 
 from __future__ import annotations
 
-from typing import Literal, Sequence
+from typing import Callable, Literal, Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -97,17 +97,22 @@ class KeepInfo(gym.Wrapper):
         return reward, terminated, truncated, info
 
 
-def step_into(env: gym.Env, action: int, obs_out: np.ndarray) -> tuple[float, bool, bool, dict]:
-    """One sub-env step of a vector env, its observation written into ``obs_out``.
+def sub_env_step(env: gym.Env) -> Callable[[int, np.ndarray], tuple[float, bool, bool, dict]]:
+    """How a vector env steps ``env``: ``step(action, obs_out) -> (reward, terminated, truncated, info)``,
+    the observation written into ``obs_out``. Bind it once per sub-env.
 
-    Returns ``(reward, terminated, truncated, info)``. A :class:`KeepInfo` env that keeps only the end
-    reason steps without building an observation array or an info dict (``SAREnv.step_into``).
+    A :class:`KeepInfo` env that keeps only the end reason steps without building an observation array or
+    an info dict (``SAREnv.step_into``).
     """
     if isinstance(env, KeepInfo):
-        return env.step_into(action, obs_out)
-    obs, reward, terminated, truncated, info = env.step(action)
-    obs_out[...] = obs
-    return reward, terminated, truncated, info
+        return env.step_into
+
+    def step(action: int, obs_out: np.ndarray) -> tuple[float, bool, bool, dict]:
+        obs, reward, terminated, truncated, info = env.step(action)
+        obs_out[...] = obs
+        return reward, terminated, truncated, info
+
+    return step
 
 
 def make_kept_env(config: EnvConfig | None, max_episode_steps: int | None,

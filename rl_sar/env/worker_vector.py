@@ -31,7 +31,7 @@ from gymnasium.vector.utils import batch_space
 
 from rl_sar.config import EnvConfig
 from rl_sar.env.sar_env import observation_size
-from rl_sar.env.vector import make_kept_env, step_into, vector_seeds
+from rl_sar.env.vector import make_kept_env, sub_env_step, vector_seeds
 
 
 def _make_envs(config: Optional[EnvConfig], max_episode_steps: Optional[int], info_keys, count: int,
@@ -71,6 +71,7 @@ def _worker(conn, lo: int, count: int, config, max_episode_steps, info_keys, cam
     except Exception:  # the main process re-raises it with this traceback
         conn.send(("error", traceback.format_exc()))
         return
+    steps = [sub_env_step(env) for env in envs]
     obs_dim = int(np.prod(envs[0].observation_space.shape))
     view = {k: np.frombuffer(buf, dtype=dt) for k, (buf, dt) in shared.items()}
     obs, final_obs = view["obs"].reshape(-1, obs_dim), view["final_obs"].reshape(-1, obs_dim)
@@ -86,7 +87,7 @@ def _worker(conn, lo: int, count: int, config, max_episode_steps, info_keys, cam
                 infos = []
                 for j, env in enumerate(envs):
                     i = lo + j
-                    r, te, tr, info = step_into(env, int(actions[i]), obs[i])
+                    r, te, tr, info = steps[j](int(actions[i]), obs[i])
                     rewards[i], terminated[i], truncated[i] = r, te, tr
                     reset_info = None
                     if te or tr:
@@ -180,7 +181,6 @@ class WorkerVectorEnv(VectorEnv):
     def reset(self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None):
         if self._waiting:
             self.step_wait()
-
         seeds = vector_seeds(seed, self.num_envs)
         for conn in self._conns:
             conn.send(("reset", (seeds, options)))
