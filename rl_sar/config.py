@@ -164,7 +164,9 @@ class DQNConfig:
     learning_rate: float = 5e-5
     """Adam step size alpha (the paper's 6.2 uses 2e-4, which was measured here to drift after 50k steps), 1."""
     learning_rate_end: Optional[float] = 1e-5
-    """Step size reached at the run's last step by a linear decay from learning_rate over --total-steps (none: constant learning_rate), 1."""
+    """Step size reached by a linear decay from learning_rate, at the run's last step or at --learning-rate-decay-steps (none: constant learning_rate), 1."""
+    learning_rate_decay_steps: Optional[int] = None
+    """Transitions over which learning_rate decays to learning_rate_end, which is then held (none: the whole run, --total-steps), transitions."""
     gamma: float = 0.99
     """Discount factor (paper 6.2), 1."""
     buffer_size: int = 1_000_000
@@ -195,6 +197,8 @@ class DQNConfig:
     """alpha of advantage learning (Bellemare et al. 2016): the target loses alpha * (max_b Q^-(s, b) - Q^-(s, a)), widening the gap between the best action and the others (0: plain Q-learning), 1."""
     prioritized_replay: bool = False
     """Replay transitions in proportion to |TD error|^alpha, with importance weights (Schaul et al. 2016), instead of uniformly."""
+    failure_replay_fraction: float = 0.0
+    """Share of each batch drawn from the stored failures (terminal transitions with a negative reward: collisions, leaving the arena) instead of uniformly, so that the rare states where the policy fails keep being learned once it rarely fails (0: uniform replay), 1."""
     priority_alpha: float = 0.6
     """alpha of prioritized replay's P(i) = p_i^alpha / sum_k p_k^alpha (0: uniform), 1."""
     priority_beta: float = 0.4
@@ -212,6 +216,13 @@ class DQNConfig:
             _positive(self, "learning_rate_end")
         _positive_int(self, "buffer_size", "batch_size", "train_freq", "gradient_steps",
                       "target_update_interval", "n_step")
+        if self.learning_rate_decay_steps is not None:
+            _positive_int(self, "learning_rate_decay_steps")
+        if not 0.0 <= self.failure_replay_fraction < 1.0:
+            raise ValueError(f"failure_replay_fraction must lie in [0, 1), got {self.failure_replay_fraction}")
+        if self.failure_replay_fraction and self.prioritized_replay:
+            raise ValueError("failure_replay_fraction and prioritized_replay are two ways to choose what is "
+                             "replayed; use one of them")
         if not 0.0 <= self.gamma <= 1.0:
             raise ValueError(f"gamma must lie in [0, 1], got {self.gamma}")
         if self.learning_starts < 0:

@@ -4,6 +4,16 @@ With n-step returns (``rl_sar/dqn/n_step.py``) a stored transition spans
 ``n_steps`` env steps: ``r`` is their discounted reward sum and ``s'`` the
 state after the last of them; one-step transitions have ``n_steps = 1``.
 
+Failure replay (``failure_fraction`` > 0): that share of every batch is drawn
+from the stored *failures* instead of from all slots, the rest uniformly. A
+failure is a terminal transition with a negative reward (a collision, or
+leaving the arena; a success's reward is positive). Once the policy is good
+these are a few in a thousand transitions, so a uniform batch of 128 holds
+one every few batches, and what the network knows about the states just
+before an obstacle is overwritten by everything else it learns. Their
+targets are exact (r, with no bootstrap), so replaying them more often asks
+nothing wrong of the network; it only weighs those states more.
+
 Contract (as Stable-Baselines3's ReplayBuffer): ``terminated`` is stored, never
 ``terminated or truncated``. A time limit is not a terminal state: a
 truncated transition keeps bootstrapping from ``next_obs``.
@@ -40,9 +50,13 @@ class ReplayBuffer:
     several times more at these sizes). Actions are small integers, exact in float32.
     """
 
-    def __init__(self, capacity: int, obs_dim: int, rng: np.random.Generator) -> None:
+    def __init__(self, capacity: int, obs_dim: int, rng: np.random.Generator,
+                 failure_fraction: float = 0.0) -> None:
         if capacity <= 0:
             raise ValueError(f"capacity must be > 0, got {capacity}")
+        if not 0.0 <= failure_fraction < 1.0:
+            raise ValueError(f"failure_fraction must lie in [0, 1), got {failure_fraction}")
+        self.failure_fraction = float(failure_fraction)
         self.capacity = int(capacity)
         self.obs_dim = d = int(obs_dim)
         self.rng = rng
@@ -55,6 +69,9 @@ class ReplayBuffer:
         self.n_steps = self.data[:, 2 * d + 3]
         self.pos = 0
         self.size = 0
+        self.is_failure = np.zeros(capacity, dtype=bool)
+        self.failure_slots = np.empty(0, dtype=np.int64)
+        """The slots that hold a failure, in increasing order (so a resumed buffer lists them as the live one did)."""
 
     def __len__(self) -> int:
         return self.size
@@ -72,12 +89,32 @@ class ReplayBuffer:
         self.n_steps[idx] = np.broadcast_to(np.asarray(n_steps, dtype=np.float32), (n,))
         self.pos = int((self.pos + n) % self.capacity)
         self.size = int(min(self.size + n, self.capacity))
+        self._index_failures(idx)
+
+    def _index_failures(self, idx: np.ndarray) -> None:
+        """Keep ``failure_slots`` up to date after slots ``idx`` were written."""
+        failed = (self.terminated[idx] > 0) & (self.rewards[idx] < 0)
+        overwritten = self.is_failure[idx].any()
+        self.is_failure[idx] = failed
+        new = idx[failed]
+        in_order = len(new) == 0 or ((len(self.failure_slots) == 0 or new[0] > self.failure_slots[-1])
+                                     and bool(np.all(np.diff(new) > 0)))
+        if overwritten or not in_order:  # the ring buffer wrapped: rare, so list them all again
+            self.failure_slots = np.flatnonzero(self.is_failure[:self.size])
+        elif len(new):
+            self.failure_slots = np.concatenate([self.failure_slots, new])
 
     def sample(self, batch_size: int) -> Batch:
-        """``batch_size`` transitions drawn uniformly, with replacement, from the filled slots."""
+        """``batch_size`` transitions drawn with replacement: uniformly from the filled slots, except
+        ``round(failure_fraction * batch_size)`` of them drawn uniformly from the failures (when any are stored)."""
         if self.size == 0:
             raise ValueError("cannot sample from an empty replay buffer")
-        return self._batch(self.rng.integers(0, self.size, size=batch_size))
+        n_fail = round(self.failure_fraction * batch_size) if len(self.failure_slots) else 0
+        idx = self.rng.integers(0, self.size, size=batch_size - n_fail)
+        if n_fail:
+            picks = self.rng.integers(0, len(self.failure_slots), size=n_fail)
+            idx = np.concatenate([idx, self.failure_slots[picks]])
+        return self._batch(idx)
 
     def _batch(self, idx: np.ndarray, weights: Optional[np.ndarray] = None) -> Batch:
         """The transitions in slots ``idx``: one gather, the batch tensors are views of it."""
@@ -113,3 +150,6 @@ class ReplayBuffer:
         # buffers saved before n-step returns existed hold one-step transitions
         self.n_steps[:n] = state["n_steps"].numpy() if "n_steps" in state else 1.0
         self.size, self.pos = n, int(state["pos"])
+        self.is_failure[:] = False
+        self.failure_slots = np.empty(0, dtype=np.int64)
+        self._index_failures(np.arange(n))

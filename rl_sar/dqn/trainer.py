@@ -104,7 +104,8 @@ class Trainer:
             self.buffer = PrioritizedReplayBuffer(dqn_config.buffer_size, obs_dim, self.buffer_rng,
                                                   alpha=dqn_config.priority_alpha)
         else:
-            self.buffer = ReplayBuffer(dqn_config.buffer_size, obs_dim, self.buffer_rng)
+            self.buffer = ReplayBuffer(dqn_config.buffer_size, obs_dim, self.buffer_rng,
+                                       failure_fraction=dqn_config.failure_replay_fraction)
         # One env for all validation arenas, rebuilt arena by arena at each validation: a LiDAR-only arena
         # builds in about 13 ms, where keeping one env per arena would hold ~27 MB each.
         self.eval_env = make_env(env_config, MAX_EPISODE_STEPS, camera=False)
@@ -288,8 +289,9 @@ class Trainer:
         obs, n = self._obs, self.cfg.n_envs
         d = self.dqn_config
         if d.learning_rate_end is not None:
+            horizon = d.learning_rate_decay_steps or self.cfg.total_steps
             self.agent.set_learning_rate(linear_learning_rate(self.step, d.learning_rate, d.learning_rate_end,
-                                                              self.cfg.total_steps))
+                                                              horizon))
         actions = self.agent.act(obs, epsilon)  # epsilon-greedy (paper 4.4)
         # The gradient steps due at this vector step learn from the buffer as it was before the step
         # (a delay of n_envs transitions out of buffer_size). Taking them while the envs step changes
