@@ -285,6 +285,65 @@ def test_replay_buffer_state_dict_round_trip():
         ReplayBuffer(9, 3, np.random.default_rng(0)).load_state_dict(state)
 
 
+def _add_outcomes(buf: ReplayBuffer, outcomes: str, start: int = 0) -> None:
+    """One transition per letter, numbered start + 1, start + 2, ... by its reward's size: f = failure
+    (terminal, r < 0), s = success (terminal, r > 0), c = a collision-free step (r < 0, not terminal)."""
+    for k, ch in enumerate(outcomes):
+        v = float(start + k + 1)
+        reward, term = {"f": (-v, 1.0), "s": (v, 1.0), "c": (-v, 0.0)}[ch]
+        buf.add(np.full((1, buf.obs_dim), v), [0], [reward], np.full((1, buf.obs_dim), v), [term])
+
+
+def test_failure_replay_draws_its_share_of_the_batch_from_the_failures_only():
+    buf = ReplayBuffer(100, 2, np.random.default_rng(0), failure_fraction=0.25)
+    _add_outcomes(buf, "ccscfcsfcc")  # failures in slots 4 and 7 (rewards -5 and -8)
+    np.testing.assert_array_equal(buf.failure_slots, [4, 7])
+    for _ in range(20):
+        batch = buf.sample(8)  # round(0.25 * 8) = 2 failures, appended after 6 uniform draws
+        assert set(batch.rewards[6:].tolist()) <= {-5.0, -8.0}
+        assert batch.terminated[6:].tolist() == [1.0, 1.0]
+    draws = buf.sample(4000).rewards[3000:].numpy()  # 1000 failure draws, uniform over the two
+    assert abs((draws == -5).mean() - 0.5) < 0.06
+    # a uniform buffer (fraction 0) draws the same slots as before failure replay existed
+    plain = ReplayBuffer(100, 2, np.random.default_rng(5))
+    _add_outcomes(plain, "ccscfcsfcc")
+    expected = np.random.default_rng(5).integers(0, 10, size=16)
+    np.testing.assert_array_equal(plain.sample(16).obs[:, 0].numpy(), expected + 1)
+    # with no failure stored yet, the whole batch is uniform
+    empty = ReplayBuffer(100, 2, np.random.default_rng(0), failure_fraction=0.5)
+    _add_outcomes(empty, "ccs")
+    assert len(empty.sample(64).rewards) == 64
+
+
+def test_failure_replay_forgets_a_failure_the_ring_overwrote_and_survives_a_resume():
+    buf = ReplayBuffer(4, 1, np.random.default_rng(0), failure_fraction=0.5)
+    _add_outcomes(buf, "fcfc")
+    np.testing.assert_array_equal(buf.failure_slots, [0, 2])
+    _add_outcomes(buf, "c", start=4)  # overwrites the failure in slot 0
+    np.testing.assert_array_equal(buf.failure_slots, [2])
+    _add_outcomes(buf, "sf", start=5)  # slot 1 a success, slot 2 a new failure over the old one
+    np.testing.assert_array_equal(buf.failure_slots, [2])
+    assert buf.rewards[2] == -7.0
+    _add_outcomes(buf, "f", start=7)  # slot 3: a failure stored after the ring wrapped, listed in slot order
+    np.testing.assert_array_equal(buf.failure_slots, [2, 3])
+    other = ReplayBuffer(4, 1, np.random.default_rng(0), failure_fraction=0.5)
+    other.load_state_dict(buf.state_dict())
+    np.testing.assert_array_equal(other.failure_slots, buf.failure_slots)
+    a, b = buf.sample(16), other.sample(16)
+    assert torch.equal(a.obs, b.obs) and torch.equal(a.rewards, b.rewards)
+    with pytest.raises(ValueError, match="failure_fraction must lie in \\[0, 1\\), got 1.5"):
+        ReplayBuffer(4, 1, np.random.default_rng(0), failure_fraction=1.5)
+
+
+def test_failure_replay_and_learning_rate_horizon_options_are_checked():
+    with pytest.raises(ValueError, match="failure_replay_fraction must lie in \\[0, 1\\), got -0.1"):
+        DQNConfig(failure_replay_fraction=-0.1)
+    with pytest.raises(ValueError, match="use one of them"):
+        DQNConfig(failure_replay_fraction=0.1, prioritized_replay=True)
+    with pytest.raises(ValueError, match="learning_rate_decay_steps must be an integer > 0, got 0"):
+        DQNConfig(learning_rate_decay_steps=0)
+
+
 def test_trainer_stores_truncated_transitions_as_non_terminal_with_the_real_final_obs(tmp_path):
     # A 6 m arena with 20-step episodes: some end at the walls (terminated), most time out (truncated).
     env_cfg = EnvConfig(obstacle_density=0.0, arena_size_m=6.0, goal_distance_m=(1.5, 3.0))
@@ -591,6 +650,25 @@ def test_the_trainer_decays_the_learning_rate_to_its_end_value(tmp_path, update)
     assert seen and seen == sorted(seen, reverse=True)
     # the last vector step starts at step 398 of 400
     assert seen[0] < 1e-3 and seen[-1] == pytest.approx(1e-3 + (1e-4 - 1e-3) * 398 / 400)
+
+
+def test_the_learning_rate_reaches_its_end_value_at_the_decay_horizon_and_holds_it(tmp_path):
+    trainer = _tiny_trainer(tmp_path, total_steps=400, learning_rate=1e-3, learning_rate_end=1e-4,
+                            learning_rate_decay_steps=200, update="explicit")
+    seen, upd = [], trainer.agent.update
+
+    def recording_update(batch):
+        seen.append((trainer.step, trainer.agent.optimizer.lr))
+        return upd(batch)
+
+    trainer.agent.update = recording_update
+    try:
+        trainer.run()
+    finally:
+        trainer.close()
+    for step, lr in seen:
+        assert lr == pytest.approx(1e-3 + (1e-4 - 1e-3) * min(step, 200) / 200)
+    assert seen[-1][1] == pytest.approx(1e-4) and seen[0][1] > 5e-4
 
 
 def test_an_old_format_checkpoint_keeps_the_observation_it_was_trained_on(tmp_path):
