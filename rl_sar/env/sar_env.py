@@ -158,6 +158,8 @@ class SAREnv(gym.Env):
         # per-operation overhead on 3-vectors costs more than the arithmetic (bench/env_throughput.py).
         self._xyz = [0.0, 0.0, 0.0]
         self._yaw = 0.0
+        self._orientation_yaw = 0.0
+        self._orientation_quat = np.array([0.0, 0.0, 0.0, 1.0])
         self._heading = (1.0, 0.0)  # where the camera looks: a moving average of the direction of travel
         self._goal = np.zeros(3)
         self._goal_xyz = (0.0, 0.0, 0.0)
@@ -267,7 +269,8 @@ class SAREnv(gym.Env):
     def step(self, action):
         reward, terminated, truncated, reason, terms, success, delta, dist = self._transition(action)
         info = self._info(delta, dist) if self.full_info else {}
-        info["reward_terms"] = terms
+        info["reward_terms"] = {"progress": terms[0], "proximity": terms[1], "collision": terms[2],
+                                "success": terms[3], "step": terms[4]}
         info["goal_reached"] = success
         if reason is not None:
             info["termination_reason"] = reason
@@ -326,16 +329,15 @@ class SAREnv(gym.Env):
         success = (not collision and not out_of_bounds and dist < self._segment_reach
                    and _segment_distance(old[:flat], new[:flat], self._goal_xyz[:flat]) < cfg.goal_radius_m)
 
-        nearest = float(np.minimum.reduce(self._lidar))
+        nearest = self.lidar.nearest  # min(self._lidar)
         closeness = (cfg.proximity_threshold_m - nearest) / (cfg.proximity_threshold_m - cfg.drone_radius_m)
-        terms = {
-            "progress": cfg.progress_weight * (self._prev_dist - dist),
-            "proximity": -cfg.proximity_penalty * min(max(closeness, 0.0), 1.0),
-            "collision": cfg.collision_penalty if (collision or out_of_bounds) else 0.0,
-            "success": cfg.success_reward if success else 0.0,
-            "step": cfg.step_penalty,
-        }
-        reward = terms["progress"] + terms["proximity"] + terms["collision"] + terms["success"] + terms["step"]
+        # progress, proximity, collision, success, step: step() names them in info["reward_terms"].
+        terms = (cfg.progress_weight * (self._prev_dist - dist),
+                 -cfg.proximity_penalty * min(max(closeness, 0.0), 1.0),
+                 cfg.collision_penalty if (collision or out_of_bounds) else 0.0,
+                 cfg.success_reward if success else 0.0,
+                 cfg.step_penalty)
+        reward = terms[0] + terms[1] + terms[2] + terms[3] + terms[4]
         self._prev_dist = dist
 
         terminated = (success and cfg.terminate_on_goal) or collision or out_of_bounds
@@ -455,12 +457,19 @@ class SAREnv(gym.Env):
         dx, dy, dz = delta
         return {
             "position": np.array(self._xyz),
-            "orientation": np.array([0.0, 0.0, math.sin(self._yaw / 2), math.cos(self._yaw / 2)]),
+            "orientation": self._orientation().copy(),
             "direction_vector": np.array((dx / dist, dy / dist, dz / dist)) if dist > 0 else np.zeros(3),
             "lidar": self._lidar.copy(),
             "goal": self._goal.copy(),
             "distance": dist,
         }
+
+    def _orientation(self) -> np.ndarray:
+        """The drone's quaternion (x, y, z, w) about the vertical, remade only when the yaw changed."""
+        if self._yaw != self._orientation_yaw:
+            self._orientation_yaw = self._yaw
+            self._orientation_quat = np.array([0.0, 0.0, math.sin(self._yaw / 2), math.cos(self._yaw / 2)])
+        return self._orientation_quat
 
     def _check_xy(self, value, name: str) -> np.ndarray:
         arr = np.asarray(value, dtype=np.float64).reshape(-1)

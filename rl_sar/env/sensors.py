@@ -49,14 +49,23 @@ class Lidar:
         dirs = np.stack([np.cos(self.angles), np.sin(self.angles), np.zeros(n_rays)], axis=1)
         self._starts = (dirs * start_offset).tolist()  # body frame, prepared once
         self._ends = (dirs * max_range).tolist()
+        self.nearest = max_range
+        """The smallest distance of the last scan, m."""
 
     def scan(self, body: int) -> np.ndarray:
         """Distances (n_rays,) from the centre of ``body`` (the drone, already moved) to the first hit, capped
         at ``max_range``, m."""
         hits = p.rayTestBatch(self._starts, self._ends, parentObjectUniqueId=body, parentLinkIndex=-1,
                               physicsClientId=self.client)
-        fraction = np.fromiter(map(_HIT_FRACTION, hits), dtype=np.float64, count=self.n_rays)
-        return self.start_offset + fraction * (self.max_range - self.start_offset)
+        fractions = list(map(_HIT_FRACTION, hits))
+        span = self.max_range - self.start_offset
+        # The nearest reading from the smallest fraction (x -> offset + x * span is increasing, so this is
+        # the array's minimum bit for bit), in floats: a numpy min of 36 values costs more than the list's.
+        self.nearest = self.start_offset + min(fractions) * span
+        ranges = np.array(fractions)
+        ranges *= span
+        ranges += self.start_offset
+        return ranges
 
 
 @dataclass(frozen=True)
