@@ -637,8 +637,27 @@ def test_body9_yaw_turns_and_forward_follows_the_heading():
         _, _, _, _, info = env.step(BODY9_ACTIONS.index("forward"))
         np.testing.assert_allclose(info["position"] - before, (step, 0.0, 0.0), atol=1e-9)
         assert env.camera_yaw == pytest.approx(0.0, abs=1e-9)
+        np.testing.assert_allclose(info["orientation"], (0, 0, 0, 1), atol=1e-9)  # turned back: not a stale quaternion
     finally:
         env.close()
+
+
+def test_the_proximity_penalty_reads_the_nearest_lidar_return(dense_env):
+    env, cfg = dense_env, dense_env.config
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    fired = 0
+    for _ in range(300):
+        _, _, terminated, truncated, info = env.step(int(rng.integers(env.action_space.n)))
+        nearest = float(env.lidar_ranges.min())
+        assert env.lidar.nearest == nearest
+        closeness = (cfg.proximity_threshold_m - nearest) / (cfg.proximity_threshold_m - cfg.drone_radius_m)
+        expected = -cfg.proximity_penalty * min(max(closeness, 0.0), 1.0)
+        assert info["reward_terms"]["proximity"] == pytest.approx(expected, abs=1e-12)
+        fired += expected < 0
+        if terminated or truncated:
+            env.reset()
+    assert fired > 10  # the arena is dense enough for the penalty to fire
 
 
 # --- camera --------------------------------------------------------------------------------------
