@@ -163,10 +163,10 @@ class DQNConfig:
     """Hidden layer widths of the MLP Q-network (paper: 2x64), units."""
     learning_rate: float = 5e-5
     """Adam step size alpha (the paper's 6.2 uses 2e-4, which was measured here to drift after 50k steps), 1."""
-    learning_rate_end: Optional[float] = 1e-5
-    """Step size reached by a linear decay from learning_rate, at the run's last step or at --learning-rate-decay-steps (none: constant learning_rate), 1."""
-    learning_rate_decay_steps: Optional[int] = None
-    """Transitions over which learning_rate decays to learning_rate_end, which is then held (none: the whole run, --total-steps), transitions."""
+    learning_rate_end: Optional[float] = 1e-6
+    """Step size reached by a linear decay from learning_rate, at --learning-rate-decay-steps or at the run's last step (none: constant learning_rate), 1."""
+    learning_rate_decay_steps: Optional[int] = 500_000
+    """Transitions over which learning_rate decays to learning_rate_end, which is then held: the policy learned by then stays (a step size of 1e-6 barely moves it), where a larger one kept changing it and lost 0.02-0.04 success by 1M (none: decay over the whole run, --total-steps), transitions."""
     gamma: float = 0.99
     """Discount factor (paper 6.2), 1."""
     buffer_size: int = 1_000_000
@@ -322,14 +322,15 @@ def from_dict(cls, data: dict):
 # Named starting points for train.py's options (``--preset``): the command line overrides them.
 PRESETS: dict[str, dict[str, dict]] = {
     # What this project trains by default (README, "Learning"): the previous action and the goal's
-    # direction vector in the observation, no altitude actions, a smaller decaying step size, advantage
-    # learning and a replay buffer that keeps the whole run.
+    # direction vector in the observation, no altitude actions, a smaller step size that decays to almost
+    # nothing by 500k transitions, advantage learning and a replay buffer that keeps the whole run.
     "default": {},
     # The paper's section 6.2 setup as this project first trained it: the 38-d observation (bearing as
     # an angle), the seven xyz actions, Adam at 2e-4, plain Q-learning targets, a 200k buffer (with the
     # measured departures that all presets share: Huber loss, step penalty, epsilon floor 0.1, batch 128).
     "paper": {"EnvConfig": {"previous_action": False, "action_set": "xyz7", "goal_bearing": "angle"},
-              "DQNConfig": {"learning_rate": 2e-4, "learning_rate_end": None, "buffer_size": 200_000,
+              "DQNConfig": {"learning_rate": 2e-4, "learning_rate_end": None, "learning_rate_decay_steps": None,
+                            "buffer_size": 200_000,
                             "advantage_learning": 0.0}},
 }
 

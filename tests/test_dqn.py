@@ -633,7 +633,8 @@ def test_linear_learning_rate_schedule_by_hand():
 
 @pytest.mark.parametrize("update", ["explicit", "autograd"])
 def test_the_trainer_decays_the_learning_rate_to_its_end_value(tmp_path, update):
-    trainer = _tiny_trainer(tmp_path, total_steps=400, learning_rate=1e-3, learning_rate_end=1e-4, update=update)
+    trainer = _tiny_trainer(tmp_path, total_steps=400, learning_rate=1e-3, learning_rate_end=1e-4,
+                            learning_rate_decay_steps=None, update=update)  # none: over the whole run
     seen = []
     upd = trainer.agent.update
 
@@ -669,6 +670,20 @@ def test_the_learning_rate_reaches_its_end_value_at_the_decay_horizon_and_holds_
     for step, lr in seen:
         assert lr == pytest.approx(1e-3 + (1e-4 - 1e-3) * min(step, 200) / 200)
     assert seen[-1][1] == pytest.approx(1e-4) and seen[0][1] > 5e-4
+
+
+def test_a_run_written_before_the_decay_horizon_resumes_with_its_whole_run_decay(tmp_path):
+    import json
+
+    from rl_sar.config import to_dict
+    from rl_sar.dqn.run_dir import load_run_configs
+
+    old_dqn = {k: v for k, v in to_dict(DQNConfig(learning_rate_end=1e-5)).items() if k != "learning_rate_decay_steps"}
+    (tmp_path / "config.json").write_text(json.dumps(
+        {"env": to_dict(EnvConfig()), "dqn": old_dqn, "train": to_dict(TrainConfig())}))
+    _, dqn, _ = load_run_configs(tmp_path)
+    assert dqn.learning_rate_decay_steps is None and DQNConfig().learning_rate_decay_steps == 500_000
+    assert dqn.learning_rate_end == 1e-5
 
 
 def test_an_old_format_checkpoint_keeps_the_observation_it_was_trained_on(tmp_path):

@@ -28,7 +28,7 @@ from typing import Any, Optional
 import numpy as np
 import torch
 
-from rl_sar.config import EnvConfig, from_dict
+from rl_sar.config import DQNConfig, EnvConfig, from_dict
 from rl_sar.dqn.network import QNetwork
 
 CHECKPOINT_FORMAT = "rl_sar.dqn/1"
@@ -36,6 +36,9 @@ CHECKPOINT_FORMAT = "rl_sar.dqn/1"
 # EnvConfig fields added after the first checkpoints shipped, with the value those checkpoints
 # were trained with. Without this an old 38-d policy would be flown with a longer observation.
 LEGACY_ENV_FIELDS = {"previous_action": False, "goal_bearing": "angle"}
+# The same for DQNConfig: a run written before the decay horizon existed decayed over its whole length,
+# and resumes so, not on today's 500k horizon.
+LEGACY_DQN_FIELDS = {"learning_rate_decay_steps": None}
 
 
 def network_shapes(q_state: dict[str, torch.Tensor]) -> tuple[int, int, tuple[int, ...]]:
@@ -163,6 +166,14 @@ def checkpoint_env_config(env_config: dict[str, Any]) -> EnvConfig:
     for name, legacy in LEGACY_ENV_FIELDS.items():
         data.setdefault(name, legacy)
     return from_dict(EnvConfig, data)
+
+
+def checkpoint_dqn_config(dqn_config: dict[str, Any]) -> DQNConfig:
+    """The DQNConfig of a run's ``dqn`` dict (older runs: the schedule they were trained with)."""
+    data = dict(dqn_config)
+    for name, legacy in LEGACY_DQN_FIELDS.items():
+        data.setdefault(name, legacy)
+    return from_dict(DQNConfig, data)
 
 
 def load_policy(path: str | os.PathLike, obs_dim: int | None = None, n_actions: int | None = None) -> QNetwork:

@@ -20,7 +20,7 @@ from pathlib import Path
 from typing import Optional
 
 from rl_sar.config import DQNConfig, EnvConfig, TrainConfig, from_dict, to_dict
-from rl_sar.dqn.checkpoint import checkpoint_env_config, previous_path
+from rl_sar.dqn.checkpoint import checkpoint_dqn_config, checkpoint_env_config, previous_path
 from rl_sar.out_dirs import free_name
 
 RESUME_FILE = "resume.pt"
@@ -121,6 +121,6 @@ def load_run_configs(run_dir: str | os.PathLike) -> tuple[EnvConfig, DQNConfig, 
     if not path.is_file():
         raise FileNotFoundError(f"no config.json in {run_dir}: is it a run directory?")
     data = json.loads(path.read_text())
-    # env: run directories from before an observation option existed keep the observation they had
-    return (checkpoint_env_config(data["env"]), from_dict(DQNConfig, data["dqn"]),
+    # run directories from before an option existed keep the observation and the schedule they had
+    return (checkpoint_env_config(data["env"]), checkpoint_dqn_config(data["dqn"]),
             from_dict(TrainConfig, data["train"]))
