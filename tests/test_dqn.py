@@ -711,3 +711,19 @@ def test_an_old_format_checkpoint_keeps_the_observation_it_was_trained_on(tmp_pa
     assert load_policy(path, 38, 7).obs_dim == 38
     with pytest.raises(ValueError, match=r"observation size 38 and 7 actions.*observation size 44 and 5"):
         load_policy(path, 44, 5)  # the new default env: the mismatch is named
+
+
+def test_an_exported_final_checkpoint_carries_the_runs_last_validation(tmp_path):
+    from rl_sar.dqn.checkpoint import export_policy
+
+    trainer = _tiny_trainer(tmp_path, total_steps=200)
+    try:
+        trainer.run()
+    finally:
+        trainer.close()
+    ckpts = tmp_path / "run" / "checkpoints"
+    final = export_policy(ckpts / "final.pt", tmp_path / "final_small.pt")
+    assert final["eval"] == trainer.last_eval and final["eval"]["step"] == 200
+    best = export_policy(ckpts / "best.pt", tmp_path / "best_small.pt")
+    assert best["eval"] == trainer.best
+    assert load_checkpoint(tmp_path / "final_small.pt")["eval"]["success_rate"] == trainer.last_eval["success_rate"]

@@ -203,8 +203,10 @@ def network_from_state(q_state: dict) -> QNetwork:
 def export_policy(checkpoint: str | os.PathLike, out: str | os.PathLike) -> dict:
     """Write a small file with only what evaluation needs: the Q-network, the configs, the validation figures."""
     ck = load_checkpoint(checkpoint)
+    # best.pt carries the validation that chose it; final.pt the run's last validation (of that same policy)
+    validation = ck.get("eval") or ck.get("last_eval")
     small = {"format": CHECKPOINT_FORMAT, "q_net": ck["q_net"], "step": ck["step"],
-             "env_config": ck["env_config"], "dqn_config": ck["dqn_config"], "eval": ck.get("eval"),
+             "env_config": ck["env_config"], "dqn_config": ck["dqn_config"], "eval": validation,
              "source": str(checkpoint)}
     if "train_config" in ck:
         small["train_config"] = ck["train_config"]
