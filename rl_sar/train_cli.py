@@ -41,6 +41,9 @@ TRAIN_GROUPS = {
 }
 DQN_GROUPS = {
     "exploration": ("eps_start", "eps_min", "eps_decay"),
+    "step size": ("learning_rate", "learning_rate_end", "learning_rate_decay_steps"),
+    "replay": ("buffer_size", "batch_size", "failure_replay_fraction", "prioritized_replay", "priority_alpha",
+               "priority_beta"),
 }
 ENV_GROUPS = {
     "reward": ("progress_weight", "proximity_threshold_m", "proximity_penalty", "collision_penalty",
