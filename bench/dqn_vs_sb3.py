@@ -21,7 +21,11 @@ Both learners train on the same env (``make_env`` with the same ``EnvConfig``,
 as our trainer seeds its vector env), with the same hyperparameters
 (``DQNConfig`` defaults: 2x64 MLP, lr, gamma, buffer, batch, one gradient step
 per ``train_freq`` transitions, learning_starts, target update every 500
-transitions) and torch on 1 thread. Each is then scored by
+transitions) and torch on 1 thread, and the same algorithm: plain Q-learning
+targets at a constant step size, what SB3's DQN does (``DQNConfig`` with
+``advantage_learning=0, learning_rate_end=None``; ``--ours-defaults`` runs ours
+with today's advantage learning and decaying step size instead, which costs a
+second target forward per gradient step). Each is then scored by
 ``rl_sar.dqn.evaluate.evaluate_policy`` on the same validation episodes (SB3
 through ``model.predict(obs, deterministic=True)``).
 
@@ -203,6 +207,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--modes", default="sb3,paper", help="comma list of: " + ", ".join(MODES))
     parser.add_argument("--learners", default=",".join(LEARNERS),
                         help="comma list of: ours (today's trainer), old (autograd + sync), sb3")
+    parser.add_argument("--ours-defaults", action="store_true",
+                        help="run our learners with today's DQNConfig() (advantage learning, a decaying step "
+                             "size) instead of the plain DQN that SB3 runs: not the same algorithm, and slower")
     parser.add_argument("--out", type=Path, help="also write the results as JSON here")
     args = parser.parse_args(argv)
     modes = [m.strip() for m in args.modes.split(",") if m.strip()]
@@ -220,8 +227,13 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
 
     env_cfg = EnvConfig()
-    dqn = DQNConfig()
+    # What SB3's DQN runs: plain Q-learning targets at a constant step size. Today's defaults add advantage
+    # learning (a second target forward per gradient step) and a decaying step size, which SB3 has not.
+    dqn = DQNConfig(advantage_learning=0.0, learning_rate_end=None)
+    dqn_ours = DQNConfig() if args.ours_defaults else dqn
     print(f"env: EnvConfig() defaults, {MAX_EPISODE_STEPS}-step episodes; dqn: {dqn}")
+    if args.ours_defaults:
+        print(f"ours with today's defaults: {dqn_ours}")
     print(f"steps {args.steps}, seeds {args.seeds}, n_envs {args.n_envs}, validation {args.eval_episodes} episodes "
           f"over {args.eval_arenas} arenas, torch threads 1, modes {modes}", flush=True)
     for name in learners:
@@ -236,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
                 order = learners[k:] + learners[:k]
                 for impl in order:
                     if impl in OURS:
-                        policy, wall, done, handle = run_ours(env_cfg, dqn, args.n_envs, args.steps, seed, mode,
+                        policy, wall, done, handle = run_ours(env_cfg, dqn_ours, args.n_envs, args.steps, seed, mode,
                                                               Path(tmp), learner=impl)
                     else:
                         policy, wall, done, handle = run_sb3(env_cfg, dqn, args.n_envs, args.steps, seed, mode)
