@@ -135,7 +135,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     with native_output_silenced():
         import pybullet  # noqa: F401  (imported first, so that its banner goes to /dev/null)
-    logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    # force: this command's messages go to today's stderr even when something in this process (a test, a
+    # notebook, an earlier main()) configured logging first; without it basicConfig would do nothing.
+    logging.basicConfig(level=args.log_level, format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+                        force=True)
     # Until the training loop takes over, a Ctrl-C or SIGTERM stops at once, without a traceback.
     with StopSignals() as outer:
         try:

@@ -307,7 +307,7 @@ def main(argv: Optional[list[str]] = None) -> int:
                         help="the held-out set: test (every reported figure), or confirm (fresh arenas, to check "
                              "once a choice made by reading the test set; rows go to RUN_DIR/confirm.jsonl)")
     args = parser.parse_args(argv)
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s", force=True)
     if not args.run_dirs and not args.checkpoint:
         parser.error("give at least one RUN_DIR or --checkpoint PATH")
     try:

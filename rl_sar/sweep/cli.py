@@ -147,7 +147,8 @@ def _run(kind: str, cfg: SweepConfig, sweep_dir: Path, trials: list, specs: list
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(levelname)s %(name)s: %(message)s",
+                        force=True)
     sub = parser._subparsers._group_actions[0].choices[args.command]  # the subcommand's parser, for its errors
     try:
         if args.command == "report":
