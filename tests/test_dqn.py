@@ -631,16 +631,12 @@ def test_linear_learning_rate_schedule_by_hand():
     assert linear_anneal(4000, 0.4, 1.0, 1000) == 1.0
 
 
-@pytest.mark.parametrize("update", ["explicit", "autograd"])
-def test_the_trainer_decays_the_learning_rate_to_its_end_value(tmp_path, update):
-    trainer = _tiny_trainer(tmp_path, total_steps=400, learning_rate=1e-3, learning_rate_end=1e-4,
-                            learning_rate_decay_steps=None, update=update)  # none: over the whole run
-    seen = []
-    upd = trainer.agent.update
+def _learning_rates_seen(trainer) -> list[tuple[int, float]]:
+    """Run ``trainer``; (step, Adam step size) at each of its gradient steps."""
+    seen, upd = [], trainer.agent.update
 
     def recording_update(batch):
-        opt = trainer.agent.optimizer
-        seen.append(opt.lr if update == "explicit" else opt.param_groups[0]["lr"])
+        seen.append((trainer.step, trainer.agent.learning_rate))
         return upd(batch)
 
     trainer.agent.update = recording_update
@@ -648,6 +644,14 @@ def test_the_trainer_decays_the_learning_rate_to_its_end_value(tmp_path, update)
         trainer.run()
     finally:
         trainer.close()
+    return seen
+
+
+@pytest.mark.parametrize("update", ["explicit", "autograd"])
+def test_the_trainer_decays_the_learning_rate_to_its_end_value(tmp_path, update):
+    trainer = _tiny_trainer(tmp_path, total_steps=400, learning_rate=1e-3, learning_rate_end=1e-4,
+                            learning_rate_decay_steps=None, update=update)  # none: over the whole run
+    seen = [lr for _, lr in _learning_rates_seen(trainer)]
     assert seen and seen == sorted(seen, reverse=True)
     # the last vector step starts at step 398 of 400
     assert seen[0] < 1e-3 and seen[-1] == pytest.approx(1e-3 + (1e-4 - 1e-3) * 398 / 400)
@@ -656,17 +660,7 @@ def test_the_trainer_decays_the_learning_rate_to_its_end_value(tmp_path, update)
 def test_the_learning_rate_reaches_its_end_value_at_the_decay_horizon_and_holds_it(tmp_path):
     trainer = _tiny_trainer(tmp_path, total_steps=400, learning_rate=1e-3, learning_rate_end=1e-4,
                             learning_rate_decay_steps=200, update="explicit")
-    seen, upd = [], trainer.agent.update
-
-    def recording_update(batch):
-        seen.append((trainer.step, trainer.agent.optimizer.lr))
-        return upd(batch)
-
-    trainer.agent.update = recording_update
-    try:
-        trainer.run()
-    finally:
-        trainer.close()
+    seen = _learning_rates_seen(trainer)
     for step, lr in seen:
         assert lr == pytest.approx(1e-3 + (1e-4 - 1e-3) * min(step, 200) / 200)
     assert seen[-1][1] == pytest.approx(1e-4) and seen[0][1] > 5e-4

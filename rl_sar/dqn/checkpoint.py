@@ -162,18 +162,12 @@ def load_checkpoint_or_previous(path: str | os.PathLike) -> tuple[dict[str, Any]
 
 def checkpoint_env_config(env_config: dict[str, Any]) -> EnvConfig:
     """The EnvConfig of a checkpoint's ``env_config`` dict (older checkpoints: the observation they had)."""
-    data = dict(env_config)
-    for name, legacy in LEGACY_ENV_FIELDS.items():
-        data.setdefault(name, legacy)
-    return from_dict(EnvConfig, data)
+    return from_dict(EnvConfig, {**LEGACY_ENV_FIELDS, **env_config})
 
 
 def checkpoint_dqn_config(dqn_config: dict[str, Any]) -> DQNConfig:
     """The DQNConfig of a run's ``dqn`` dict (older runs: the schedule they were trained with)."""
-    data = dict(dqn_config)
-    for name, legacy in LEGACY_DQN_FIELDS.items():
-        data.setdefault(name, legacy)
-    return from_dict(DQNConfig, data)
+    return from_dict(DQNConfig, {**LEGACY_DQN_FIELDS, **dqn_config})
 
 
 def load_policy(path: str | os.PathLike, obs_dim: int | None = None, n_actions: int | None = None) -> QNetwork:

@@ -71,7 +71,8 @@ class ReplayBuffer:
         self.size = 0
         self.is_failure = np.zeros(capacity, dtype=bool)
         self.failure_slots = np.empty(0, dtype=np.int64)
-        """The slots that hold a failure, in increasing order (so a resumed buffer lists them as the live one did)."""
+        """The slots that hold a failure, in increasing order (so a resumed buffer lists them as the live one did);
+        kept only when ``failure_fraction`` > 0."""
 
     def __len__(self) -> int:
         return self.size
@@ -89,20 +90,20 @@ class ReplayBuffer:
         self.n_steps[idx] = np.broadcast_to(np.asarray(n_steps, dtype=np.float32), (n,))
         self.pos = int((self.pos + n) % self.capacity)
         self.size = int(min(self.size + n, self.capacity))
-        self._index_failures(idx)
+        if self.failure_fraction:
+            self._index_failures(idx)
 
     def _index_failures(self, idx: np.ndarray) -> None:
         """Keep ``failure_slots`` up to date after slots ``idx`` were written."""
         failed = (self.terminated[idx] > 0) & (self.rewards[idx] < 0)
-        overwritten = self.is_failure[idx].any()
+        touched = failed.any() or self.is_failure[idx].any()
         self.is_failure[idx] = failed
-        new = idx[failed]
-        in_order = len(new) == 0 or ((len(self.failure_slots) == 0 or new[0] > self.failure_slots[-1])
-                                     and bool(np.all(np.diff(new) > 0)))
-        if overwritten or not in_order:  # the ring buffer wrapped: rare, so list them all again
-            self.failure_slots = np.flatnonzero(self.is_failure[:self.size])
-        elif len(new):
-            self.failure_slots = np.concatenate([self.failure_slots, new])
+        if not touched:
+            return
+        if self.size < self.capacity:  # not wrapped yet: the new slots lie past every listed one
+            self.failure_slots = np.concatenate([self.failure_slots, idx[failed]])
+        else:  # a full ring writes over old slots: rare for failures, so list them all again
+            self.failure_slots = np.flatnonzero(self.is_failure)
 
     def sample(self, batch_size: int) -> Batch:
         """``batch_size`` transitions drawn with replacement: uniformly from the filled slots, except
@@ -152,4 +153,5 @@ class ReplayBuffer:
         self.size, self.pos = n, int(state["pos"])
         self.is_failure[:] = False
         self.failure_slots = np.empty(0, dtype=np.int64)
-        self._index_failures(np.arange(n))
+        if self.failure_fraction:
+            self._index_failures(np.arange(n))
